@@ -1,0 +1,51 @@
+cmake_minimum_required(VERSION 3.25)
+project(handlift VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(HANDLIFT_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(HANDLIFT_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(HANDLIFT_BUILD_BENCH "Build Google Benchmark programs" ON)
+option(HANDLIFT_BUILD_SERVICE "Build proto/, server/ and client/ (needs gRPC)" ON)
+
+# Warnings are errors for our own code only (targets add handlift_warnings).
+add_library(handlift_warnings INTERFACE)
+target_compile_options(handlift_warnings INTERFACE -Wall -Wextra -Werror)
+
+if(HANDLIFT_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(absl REQUIRED)
+
+enable_testing()
+if(HANDLIFT_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+# Where tests and tools find ../shared (skip cleanly when absent).
+set(HANDLIFT_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "Path to the shared material")
+
+add_subdirectory(core)
+add_subdirectory(io)
+add_subdirectory(tools)
+if(HANDLIFT_BUILD_SERVICE)
+  add_subdirectory(proto)
+  add_subdirectory(server)
+  add_subdirectory(client)
+endif()
+if(HANDLIFT_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+if(HANDLIFT_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

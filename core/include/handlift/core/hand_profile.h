@@ -1,0 +1,108 @@
+// The user-specific constants of the two-triangle hand model (paper §2.1) and
+// the model's hyper-parameters.
+//
+// A HandProfile is a plain value type: cheap to copy, no invariants beyond
+// what Validate() checks. Share it as std::shared_ptr<const HandProfile>.
+#ifndef HANDLIFT_CORE_HAND_PROFILE_H_
+#define HANDLIFT_CORE_HAND_PROFILE_H_
+
+#include <array>
+#include <numbers>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "handlift/core/joints.h"
+
+namespace handlift {
+
+// Hyper-parameters of the model (paper: eq. 5-7 and constraint (v)). The
+// defaults are the paper's values; every bound is in radians.
+struct ModelLimits {
+  // Bending limits Theta_{j,min/max} of eq. (5), per finger and joint
+  // (thumb uses the first two entries).
+  std::array<std::array<double, 3>, kNumFingers> theta_min{};
+  std::array<std::array<double, 3>, kNumFingers> theta_max = {
+      {{std::numbers::pi / 2, std::numbers::pi / 2, std::numbers::pi / 2},
+       {std::numbers::pi / 2, std::numbers::pi / 2, std::numbers::pi / 2},
+       {std::numbers::pi / 2, std::numbers::pi / 2, std::numbers::pi / 2},
+       {std::numbers::pi / 2, std::numbers::pi / 2, std::numbers::pi / 2},
+       {std::numbers::pi / 2, std::numbers::pi / 2, std::numbers::pi / 2}}};
+  // Plane direction bounds Gamma_{j,min/max} of eq. (6), relative to the
+  // finger's rest direction.
+  double gamma_min = -std::numbers::pi / 15;
+  double gamma_max = std::numbers::pi / 15;
+  // Relative triangle pose, eq. (7): dihedral angle of T_T about the shared
+  // edge wrist->index MCP, measured from T_P's normal toward the palm side.
+  double tau_min = 0;
+  double tau_max = std::numbers::pi / 2;
+  // Angle at the wrist between wrist->thumb MCP and wrist->index MCP (the
+  // free angle of T_T). Not bounded by the paper; these keep it anatomical.
+  double thumb_spread_min = 5 * std::numbers::pi / 180;
+  double thumb_spread_max = 100 * std::numbers::pi / 180;
+  // Constraint (v): angle between T_T's normal and v_T. Positive tilts v_T
+  // toward the index finger, so the thumb flexes across the palm.
+  double thumb_plane_tilt = std::numbers::pi / 8;
+
+  absl::Status Validate() const;
+  friend bool operator==(const ModelLimits&, const ModelLimits&) = default;
+};
+
+// Every user-specific parameter the paper lists, plus the two this
+// implementation adds (thumb CMC placement, per-finger rest direction).
+// Lengths in metres, angles in radians.
+struct HandProfile {
+  Handedness handedness = Handedness::kRight;
+
+  // Triangle sides of eq. (4): wrist->thumb MCP, wrist->index MCP,
+  // wrist->little MCP.
+  double kappa_thumb = 0;
+  double kappa_index = 0;
+  double kappa_little = 0;
+  // Positions of the middle and ring MCPs on the index->little edge, eq. (2):
+  // x3 = lambda x2 + (1 - lambda) x5, x4 = rho x2 + (1 - rho) x5, 1 > lambda > rho > 0.
+  double lambda = 0;
+  double rho = 0;
+  // The T_P angle: angle(u_I, u_L) at the wrist.
+  double palm_angle = 0;
+
+  // delta_{j,l}: bone lengths along each finger from its base joint x_j
+  // (thumb: MCP->IP, IP->tip; others MCP->PIP, PIP->DIP, DIP->tip). The
+  // thumb's third entry is unused and must be 0.
+  std::array<std::array<double, 3>, kNumFingers> bone_length{};
+
+  // The thumb CMC (MediaPipe joint 1, which the paper's 20-point model does
+  // not have) is a point rigid with T_T: its coordinates in T_T's frame
+  // (e1 along wrist->thumb MCP, e2 in T_T's plane toward the index MCP side,
+  // e3 = T_T's palm-side normal), metres.
+  Eigen::Vector3d thumb_cmc = Eigen::Vector3d::Zero();
+
+  // Rest direction of each finger's plane inside its triangle, as an angle
+  // from the radial direction wrist->x_j (thumb: from the metacarpal's
+  // projection) about v_P / v_T; gamma of eq. (6) is measured from it.
+  std::array<double, kNumFingers> rest_direction{};
+
+  // Typical thumb pose, used only to break ties between the two thumb MCP
+  // lifts and as the reference of R_rel.
+  double thumb_rest_tau = 0.35;
+  double thumb_rest_spread = 0.6;
+
+  ModelLimits limits;
+
+  // A default adult hand; sources and derivation in docs/profile.md.
+  static HandProfile DefaultAdult(Handedness h = Handedness::kRight);
+
+  // OK iff every length is finite and > 0 (thumb's third bone == 0),
+  // 1 > lambda > rho > 0, 0 < palm_angle < pi, limits valid. The message
+  // names the offending field.
+  absl::Status Validate() const;
+
+  // Sum of the bone lengths of finger f.
+  double FingerLength(int f) const;
+
+  friend bool operator==(const HandProfile&, const HandProfile&) = default;
+};
+
+}  // namespace handlift
+
+#endif  // HANDLIFT_CORE_HAND_PROFILE_H_

@@ -1,0 +1,137 @@
+// Fast Lifting (paper Algorithm 1, §2.4-2.5): 2D keypoints -> a 3D hand pose
+// that obeys the skeleton exactly and re-projects onto the input.
+#ifndef HANDLIFT_CORE_LIFTER_H_
+#define HANDLIFT_CORE_LIFTER_H_
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <optional>
+
+#include <Eigen/Core>
+
+#include "absl/status/statusor.h"
+#include "handlift/core/camera.h"
+#include "handlift/core/finger_table.h"
+#include "handlift/core/hand_model.h"
+#include "handlift/core/hand_profile.h"
+#include "handlift/core/joints.h"
+
+namespace handlift {
+
+// One frame of 2D keypoints. Joints not in `present` are ignored.
+struct Keypoints2D {
+  std::array<Eigen::Vector2d, kNumJoints> px;  // pixels
+  std::array<float, kNumJoints> confidence;    // in (0, 1]; 1 if unknown
+  JointMask present = 0;
+  Keypoints2D() {
+    px.fill(Eigen::Vector2d::Zero());
+    confidence.fill(1.0f);
+  }
+  void Set(int joint, const Eigen::Vector2d& p, float conf = 1.0f) {
+    px[joint] = p;
+    confidence[joint] = conf;
+    present |= 1u << joint;
+  }
+  bool Has(int joint) const { return (present >> joint) & 1u; }
+};
+
+// The ambiguous cases of §2.4, as bits of LiftResult::flags.
+enum LiftFlag : uint32_t {
+  // The palm's joints project (almost) to one image point (Fig. 6 i).
+  kPalmCollapsed = 1u << 0,
+  // The wrist's ray lies (almost) in the plane of its constraint circle
+  // (Fig. 6 iii).
+  kWristRayInCirclePlane = 1u << 1,
+  // Two palm poses (the mirror pair of a planar triangle) fit about equally.
+  kPalmFlipAmbiguous = 1u << 2,
+  // Both intersections of the thumb MCP ray with its sphere are compliant.
+  kThumbMcpAmbiguous = 1u << 3,
+  // Finger f's plane (almost) contains its tip's ray (Fig. 6 v): bit 8 + f.
+  kFingerPlaneContainsRayBase = 1u << 8,
+  // A previous frame was used to pick among ambiguous solutions.
+  kResolvedFromPrevious = 1u << 16,
+  // The solution ran into a joint limit (the input is not compliant).
+  kHitLimits = 1u << 17,
+};
+constexpr uint32_t FingerPlaneFlag(int f) { return kFingerPlaneContainsRayBase << f; }
+
+struct LiftOptions {
+  int max_iterations = 10;           // Gauss-Newton cap for the palm
+  double tolerance_px = 1e-3;        // stop when the update moves < this
+  bool use_all_joints = true;        // use PIP/DIP/CMC when present
+  // Weight of the "least bent" prior (the paper's l1 choice) against the
+  // reprojection error when the tip ray leaves the pose undetermined:
+  // a bend of 1 rad costs as much as `prior_px` pixels of reprojection error.
+  double prior_px = 0.5;
+  // Thresholds for the ambiguity flags.
+  double collapse_px = 4.0;            // palm extent below which it collapsed
+  double ray_plane_angle_deg = 8.0;    // ray-in-plane angle
+  double flip_ratio = 1.5;             // residual ratio below which flips tie
+  FingerTableOptions tables;
+};
+
+struct LiftResult {
+  Joints3 joints;         // camera frame, metres, MediaPipe order
+  HandPose pose;          // the model's parameters (see hand_model.h)
+  Eigen::Matrix3d hand_rotation;      // R_hand (mirrored for a left hand)
+  Eigen::Matrix3d relative_rotation;  // R_rel
+  Eigen::Vector3d wrist;              // o
+  int iterations = 0;
+  double residual_px = 0;  // RMS reprojection error over the used joints
+  uint32_t flags = 0;      // LiftFlag bits
+};
+
+// Lifts single frames. Immutable after Create(); Lift() is const and
+// thread-safe.
+class Lifter {
+ public:
+  // Validates the profile and builds (or fetches cached) lookup tables.
+  static absl::StatusOr<Lifter> Create(std::shared_ptr<const HandProfile> profile,
+                                       const LiftOptions& options = {});
+
+  // Lifts one frame. `warm_start`, if given, is the previous frame's pose
+  // (right-hand model coordinates, as in LiftResult::pose) and is used to
+  // initialise the iteration and to resolve ambiguities.
+  // Errors: InvalidArgument naming the joint when a required joint is
+  // missing or a coordinate is not finite, or the camera is invalid.
+  absl::StatusOr<LiftResult> Lift(const Keypoints2D& keypoints,
+                                  const CameraIntrinsics& camera,
+                                  const HandPose* warm_start = nullptr) const;
+
+  const HandProfile& profile() const { return *profile_; }
+  const std::shared_ptr<const HandProfile>& shared_profile() const {
+    return profile_;
+  }
+  const LiftOptions& options() const { return options_; }
+
+ private:
+  Lifter(std::shared_ptr<const HandProfile> profile,
+         std::shared_ptr<const HandTables> tables, const LiftOptions& options)
+      : profile_(std::move(profile)), tables_(std::move(tables)), options_(options) {}
+  std::shared_ptr<const HandProfile> profile_;
+  std::shared_ptr<const HandTables> tables_;
+  LiftOptions options_;
+};
+
+// Lifts a stream: warm-starts every frame from the previous result and uses
+// it to resolve ambiguities. Not thread-safe (one per stream); cheap to copy.
+class SequenceLifter {
+ public:
+  explicit SequenceLifter(Lifter lifter) : lifter_(std::move(lifter)) {}
+  absl::StatusOr<LiftResult> Lift(const Keypoints2D& keypoints,
+                                  const CameraIntrinsics& camera);
+  // Forgets the previous frame (e.g. after the hand left the view).
+  void Reset() { previous_.reset(); }
+  // Swaps the profile (e.g. after calibration) keeping the stream state.
+  void SetLifter(Lifter lifter) { lifter_ = std::move(lifter); }
+  const Lifter& lifter() const { return lifter_; }
+
+ private:
+  Lifter lifter_;
+  std::optional<HandPose> previous_;
+};
+
+}  // namespace handlift
+
+#endif  // HANDLIFT_CORE_LIFTER_H_
