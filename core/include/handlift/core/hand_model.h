@@ -98,9 +98,10 @@ inline Eigen::Vector3d MirrorX(const Eigen::Vector3d& p) {
   return {-p.x(), p.y(), p.z()};
 }
 void MirrorJoints(Joints3* joints);
-// Mirrors a pose's rigid part (R_hand -> M R_hand M, wrist -> M wrist) so
-// that forward kinematics of the result equals the mirror of the original.
-HandPose MirrorPose(const HandPose& pose);
+// M R M with M = diag(-1, 1, 1): the hand rotation reported for a left hand.
+// The left hand's own frame is the mirror of the right model's (its x axis
+// points away from the thumb), so that joints = M R M (M p) + M o.
+Eigen::Matrix3d MirrorRotation(const Eigen::Matrix3d& r);
 
 }  // namespace handlift
 

@@ -1,0 +1,177 @@
+#include "handlift/core/hand_model.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace handlift {
+namespace {
+
+// Radial-side in-plane perpendicular of u_I: the thumb edge leaves u_I
+// toward it (hand frame).
+Eigen::Vector3d RadialPerpendicular(const PalmShape& palm) {
+  return Eigen::Vector3d(palm.u_index.y(), -palm.u_index.x(), 0.0);
+}
+
+// Rotation about axis `a` (unit) by angle t, applied to v (Rodrigues).
+Eigen::Vector3d Rotate(const Eigen::Vector3d& a, double t, const Eigen::Vector3d& v) {
+  const double c = std::cos(t), s = std::sin(t);
+  return v * c + a.cross(v) * s + a * (a.dot(v) * (1 - c));
+}
+
+}  // namespace
+
+PalmShape PalmShape::FromProfile(const HandProfile& p) {
+  PalmShape s;
+  const double h = 0.5 * p.palm_angle;
+  s.u_index = Eigen::Vector3d(std::sin(h), std::cos(h), 0.0);
+  s.u_little = Eigen::Vector3d(-std::sin(h), std::cos(h), 0.0);
+  const Eigen::Vector3d x2 = p.kappa_index * s.u_index;
+  const Eigen::Vector3d x5 = p.kappa_little * s.u_little;
+  s.points[0] = Eigen::Vector3d::Zero();
+  s.points[1] = x2;
+  s.points[2] = p.lambda * x2 + (1 - p.lambda) * x5;
+  s.points[3] = p.rho * x2 + (1 - p.rho) * x5;
+  s.points[4] = x5;
+  return s;
+}
+
+Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, double spread) {
+  const PalmShape palm = PalmShape::FromProfile(profile);
+  const Eigen::Vector3d p = RadialPerpendicular(palm);
+  const Eigen::Vector3d e3(0, 0, 1);
+  return std::cos(spread) * palm.u_index +
+         std::sin(spread) * (std::cos(tau) * p + std::sin(tau) * e3);
+}
+
+void ThumbAnglesFromDirection(const HandProfile& profile, const Eigen::Vector3d& dir,
+                              double* tau, double* spread) {
+  const PalmShape palm = PalmShape::FromProfile(profile);
+  const Eigen::Vector3d p = RadialPerpendicular(palm);
+  const Eigen::Vector3d d = dir.normalized();
+  const double c = d.dot(palm.u_index);
+  const Eigen::Vector3d w = d - c * palm.u_index;
+  *spread = std::atan2(w.norm(), c);
+  *tau = std::atan2(w.z(), w.dot(p));
+}
+
+Eigen::Matrix3d RelativeRotation(const HandProfile& profile, const HandPose& pose) {
+  const PalmShape palm = PalmShape::FromProfile(profile);
+  auto r = [&](double tau, double spread) {
+    const Eigen::Matrix3d r_tau = Eigen::AngleAxisd(-tau, palm.u_index).toRotationMatrix();
+    const Eigen::Matrix3d r_spread =
+        Eigen::AngleAxisd(-spread, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    return Eigen::Matrix3d(r_tau * r_spread);
+  };
+  return r(pose.thumb_tau, pose.thumb_spread) *
+         r(profile.thumb_rest_tau, profile.thumb_rest_spread).transpose();
+}
+
+void FingerRestFrameInHand(const HandProfile& profile, const PalmShape& palm, int f,
+                           const Eigen::Vector3d& thumb_dir, Eigen::Vector3d* rest_direction,
+                           Eigen::Vector3d* normal) {
+  if (f == kThumb) {
+    // T_T's palm-side normal, then v_T tilted from it toward the index side
+    // by constraint (v). The thumb edge is perpendicular to both, so it is
+    // the rest direction as it stands.
+    const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_index).normalized();
+    const Eigen::Vector3d toward_index = n_t.cross(thumb_dir);
+    const double tilt = profile.limits.thumb_plane_tilt;
+    *normal = std::cos(tilt) * n_t + std::sin(tilt) * toward_index;
+    *rest_direction = Rotate(*normal, profile.rest_direction[kThumb], thumb_dir);
+    return;
+  }
+  const Eigen::Vector3d e3(0, 0, 1);
+  const Eigen::Vector3d radial = palm.points[f].normalized();
+  *normal = e3;
+  *rest_direction = Rotate(e3, profile.rest_direction[f], radial);
+}
+
+void PlanarChain(const FingerFrame& frame, const double* bone_length, const double* theta, int n,
+                 Eigen::Vector3d* out) {
+  double phi = 0, a = 0, b = 0;
+  for (int k = 0; k < n; ++k) {
+    phi += theta[k];
+    a += bone_length[k] * std::cos(phi);
+    b += bone_length[k] * std::sin(phi);
+    out[k] = frame.base + a * frame.direction + b * frame.normal;
+  }
+}
+
+Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose) {
+  const PalmShape palm = PalmShape::FromProfile(profile);
+  Joints3 h;  // hand frame first
+  h[kWrist] = palm.points[0];
+  h[kIndexMcp] = palm.points[1];
+  h[kMiddleMcp] = palm.points[2];
+  h[kRingMcp] = palm.points[3];
+  h[kPinkyMcp] = palm.points[4];
+  const Eigen::Vector3d thumb_dir =
+      ThumbDirectionInHand(profile, pose.thumb_tau, pose.thumb_spread);
+  h[kThumbMcp] = profile.kappa_thumb * thumb_dir;
+  {
+    const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_index).normalized();
+    const Eigen::Vector3d e2 = n_t.cross(thumb_dir);
+    h[kThumbCmc] = profile.thumb_cmc.x() * thumb_dir + profile.thumb_cmc.y() * e2 +
+                   profile.thumb_cmc.z() * n_t;
+  }
+  for (int f = 0; f < kNumFingers; ++f) {
+    FingerFrame frame;
+    Eigen::Vector3d rest;
+    FingerRestFrameInHand(profile, palm, f, thumb_dir, &rest, &frame.normal);
+    frame.base = h[BaseJoint(f)];
+    frame.direction = Rotate(frame.normal, pose.gamma[f], rest);
+    Eigen::Vector3d chain[3];
+    PlanarChain(frame, profile.bone_length[f].data(), pose.theta[f].data(), NumBones(f), chain);
+    for (int k = 0; k < NumBones(f); ++k) h[ChainJoint(f, k + 1)] = chain[k];
+  }
+  Joints3 out;
+  for (int i = 0; i < kNumJoints; ++i) out[i] = pose.hand_rotation * h[i] + pose.wrist;
+  return out;
+}
+
+bool ClampToLimits(const HandProfile& profile, HandPose* pose) {
+  const ModelLimits& l = profile.limits;
+  bool changed = false;
+  auto clamp = [&changed](double* v, double lo, double hi) {
+    const double c = std::clamp(*v, lo, hi);
+    if (c != *v) {
+      *v = c;
+      changed = true;
+    }
+  };
+  for (int f = 0; f < kNumFingers; ++f) {
+    clamp(&pose->gamma[f], l.gamma_min, l.gamma_max);
+    for (int k = 0; k < NumBones(f); ++k) {
+      clamp(&pose->theta[f][k], l.theta_min[f][k], l.theta_max[f][k]);
+    }
+  }
+  clamp(&pose->thumb_tau, l.tau_min, l.tau_max);
+  clamp(&pose->thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
+  return changed;
+}
+
+bool WithinLimits(const HandProfile& profile, const HandPose& pose, double eps) {
+  const ModelLimits& l = profile.limits;
+  auto in = [eps](double v, double lo, double hi) { return v >= lo - eps && v <= hi + eps; };
+  for (int f = 0; f < kNumFingers; ++f) {
+    if (!in(pose.gamma[f], l.gamma_min, l.gamma_max)) return false;
+    for (int k = 0; k < NumBones(f); ++k) {
+      if (!in(pose.theta[f][k], l.theta_min[f][k], l.theta_max[f][k])) return false;
+    }
+  }
+  return in(pose.thumb_tau, l.tau_min, l.tau_max) &&
+         in(pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
+}
+
+void MirrorJoints(Joints3* joints) {
+  for (auto& p : *joints) p.x() = -p.x();
+}
+
+Eigen::Matrix3d MirrorRotation(const Eigen::Matrix3d& r) {
+  Eigen::Matrix3d m = r;
+  m.row(0) = -m.row(0);
+  m.col(0) = -m.col(0);
+  return m;
+}
+
+}  // namespace handlift
