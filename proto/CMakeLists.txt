@@ -5,8 +5,9 @@
 # Debian's protobuf has no CMake config: FindProtobuf + protobuf_generate.
 # No APPEND_PATH on purpose: with the import root proto/, the generated files
 # keep their package path (handlift/v1/...), so includes name the package.
-find_package(Protobuf REQUIRED)
-find_package(gRPC CONFIG REQUIRED)
+# GLOBAL: server/ and client/ link handlift_proto and see the same imported targets.
+find_package(Protobuf REQUIRED GLOBAL)
+find_package(gRPC CONFIG REQUIRED GLOBAL)
 
 set(HANDLIFT_PROTOS
   ${CMAKE_CURRENT_SOURCE_DIR}/handlift/v1/handlift.proto
