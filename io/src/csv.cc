@@ -182,7 +182,7 @@ absl::StatusOr<std::vector<typename Fmt::Frame>> ParseCsv(absl::string_view cont
   AdviseHugePages(frames.data(), frames.capacity() * sizeof(Frame));
   absl::flat_hash_map<int64_t, uint32_t> index;
   int64_t last_id = 0;
-  size_t last_index = static_cast<size_t>(-1);
+  auto last_index = static_cast<size_t>(-1);
 
   int fields_per_row = 0;  // from the header
   int line_no = 0;
@@ -369,7 +369,7 @@ class RowWriter {
         *p_++ = '-';
         q = -q;
       }
-      const int64_t unit = static_cast<int64_t>(kPow10[decimals]);
+      const auto unit = static_cast<int64_t>(kPow10[decimals]);
       p_ = std::to_chars(p_, end_, q / unit).ptr;
       if (decimals > 0) {
         *p_++ = '.';

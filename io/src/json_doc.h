@@ -17,6 +17,7 @@
 
 #define HANDLIFT_IO_CONCAT_INNER(a, b) a##b
 #define HANDLIFT_IO_CONCAT(a, b) HANDLIFT_IO_CONCAT_INNER(a, b)
+// NOLINTBEGIN(bugprone-macro-parentheses): lhs is a declaration, not an expression.
 #define HANDLIFT_IO_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
   auto tmp = (expr);                                      \
   if (!tmp.ok()) return tmp.status();                     \
@@ -24,6 +25,7 @@
 // lhs = *expr, or returns expr's status.
 #define HANDLIFT_IO_ASSIGN_OR_RETURN(lhs, expr) \
   HANDLIFT_IO_ASSIGN_OR_RETURN_IMPL(HANDLIFT_IO_CONCAT(status_or_, __LINE__), lhs, expr)
+// NOLINTEND(bugprone-macro-parentheses)
 #define HANDLIFT_IO_RETURN_IF_ERROR(expr) \
   do {                                    \
     absl::Status status_ = (expr);        \

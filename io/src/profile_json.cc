@@ -37,7 +37,7 @@ absl::Status ReadPerFinger(const JsonDoc& doc, const JsonNode& parent, const cha
   HANDLIFT_IO_ASSIGN_OR_RETURN(const JsonNode node, doc.Member(parent, key));
   HANDLIFT_IO_RETURN_IF_ERROR(doc.OnlyKeys(node, {"thumb", "index", "middle", "ring", "pinky"}));
   for (int f = 0; f < kNumFingers; ++f) {
-    const size_t n = static_cast<size_t>(NumBones(f));
+    const auto n = static_cast<size_t>(NumBones(f));
     HANDLIFT_IO_ASSIGN_OR_RETURN(const std::vector<double> v,
                                  doc.NumberArray(node, kFingerKeys[f], n, n));
     for (size_t k = 0; k < n; ++k) {
@@ -91,7 +91,7 @@ absl::StatusOr<HandProfile> ParseProfileJson(absl::string_view content, absl::st
   HANDLIFT_IO_ASSIGN_OR_RETURN(const std::string hand, doc.String(root, "handedness"));
   if (!ParseHandedness(hand, &p.handedness)) {
     return doc.Error("handedness",
-                     absl::StrCat("handedness must be \"right\" or \"left\", got \"", hand, "\""));
+                     absl::StrCat(R"(handedness must be "right" or "left", got ")", hand, "\""));
   }
   HANDLIFT_IO_ASSIGN_OR_RETURN(p.kappa_thumb, PositiveNumber(doc, root, "kappa_thumb_mm"));
   HANDLIFT_IO_ASSIGN_OR_RETURN(p.kappa_index, PositiveNumber(doc, root, "kappa_index_mm"));
