@@ -6,12 +6,6 @@
 namespace handlift {
 namespace {
 
-// Radial-side in-plane perpendicular of u_I: the thumb edge leaves u_I
-// toward it (hand frame).
-Eigen::Vector3d RadialPerpendicular(const PalmShape& palm) {
-  return Eigen::Vector3d(palm.u_index.y(), -palm.u_index.x(), 0.0);
-}
-
 // Rotation about axis `a` (unit) by angle t, applied to v (Rodrigues).
 Eigen::Vector3d Rotate(const Eigen::Vector3d& a, double t, const Eigen::Vector3d& v) {
   const double c = std::cos(t), s = std::sin(t);
@@ -29,37 +23,45 @@ PalmShape PalmShape::FromProfile(const HandProfile& p) {
   const Eigen::Vector3d x5 = p.kappa_little * s.u_little;
   s.points[0] = Eigen::Vector3d::Zero();
   s.points[1] = x2;
-  s.points[2] = p.lambda * x2 + (1 - p.lambda) * x5;
-  s.points[3] = p.rho * x2 + (1 - p.rho) * x5;
+  const Eigen::Vector3d e3(0, 0, 1);
+  const Eigen::Vector3d toward_fingers = (x5 - x2).normalized().cross(e3);
+  s.points[2] = p.lambda * x2 + (1 - p.lambda) * x5 + p.middle_mcp_offset.x() * toward_fingers +
+                p.middle_mcp_offset.y() * e3;
+  s.points[3] = p.rho * x2 + (1 - p.rho) * x5 + p.ring_mcp_offset.x() * toward_fingers +
+                p.ring_mcp_offset.y() * e3;
   s.points[4] = x5;
+  s.cmc = p.thumb_cmc;
+  s.u_root = (x2 - s.cmc).normalized();
+  s.normal_root = (e3 - e3.dot(s.u_root) * s.u_root).normalized();
+  // Radial side: for the paper's apex (cmc = 0) this is (cos, -sin, 0) of
+  // half the palm angle, the in-plane perpendicular of u_I.
+  s.radial_root = s.u_root.cross(s.normal_root);
   return s;
 }
 
 Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, double spread) {
   const PalmShape palm = PalmShape::FromProfile(profile);
-  const Eigen::Vector3d p = RadialPerpendicular(palm);
-  const Eigen::Vector3d e3(0, 0, 1);
-  return std::cos(spread) * palm.u_index +
-         std::sin(spread) * (std::cos(tau) * p + std::sin(tau) * e3);
+  return std::cos(spread) * palm.u_root +
+         std::sin(spread) * (std::cos(tau) * palm.radial_root + std::sin(tau) * palm.normal_root);
 }
 
 void ThumbAnglesFromDirection(const HandProfile& profile, const Eigen::Vector3d& dir,
                               double* tau, double* spread) {
   const PalmShape palm = PalmShape::FromProfile(profile);
-  const Eigen::Vector3d p = RadialPerpendicular(palm);
   const Eigen::Vector3d d = dir.normalized();
-  const double c = d.dot(palm.u_index);
-  const Eigen::Vector3d w = d - c * palm.u_index;
+  const double c = d.dot(palm.u_root);
+  const Eigen::Vector3d w = d - c * palm.u_root;
   *spread = std::atan2(w.norm(), c);
-  *tau = std::atan2(w.z(), w.dot(p));
+  *tau = std::atan2(w.dot(palm.normal_root), w.dot(palm.radial_root));
 }
 
 Eigen::Matrix3d RelativeRotation(const HandProfile& profile, const HandPose& pose) {
   const PalmShape palm = PalmShape::FromProfile(profile);
   auto r = [&](double tau, double spread) {
-    const Eigen::Matrix3d r_tau = Eigen::AngleAxisd(-tau, palm.u_index).toRotationMatrix();
+    // Spread turns u_root toward radial_root, tau about u_root toward v_P.
+    const Eigen::Matrix3d r_tau = Eigen::AngleAxisd(-tau, palm.u_root).toRotationMatrix();
     const Eigen::Matrix3d r_spread =
-        Eigen::AngleAxisd(-spread, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+        Eigen::AngleAxisd(-spread, palm.normal_root).toRotationMatrix();
     return Eigen::Matrix3d(r_tau * r_spread);
   };
   return r(pose.thumb_tau, pose.thumb_spread) *
@@ -73,7 +75,7 @@ void FingerRestFrameInHand(const HandProfile& profile, const PalmShape& palm, in
     // T_T's palm-side normal, then v_T tilted from it toward the index side
     // by constraint (v). The thumb edge is perpendicular to both, so it is
     // the rest direction as it stands.
-    const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_index).normalized();
+    const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_root).normalized();
     const Eigen::Vector3d toward_index = n_t.cross(thumb_dir);
     const double tilt = profile.limits.thumb_plane_tilt;
     *normal = std::cos(tilt) * n_t + std::sin(tilt) * toward_index;
@@ -107,13 +109,8 @@ Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose) {
   h[kPinkyMcp] = palm.points[4];
   const Eigen::Vector3d thumb_dir =
       ThumbDirectionInHand(profile, pose.thumb_tau, pose.thumb_spread);
-  h[kThumbMcp] = profile.kappa_thumb * thumb_dir;
-  {
-    const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_index).normalized();
-    const Eigen::Vector3d e2 = n_t.cross(thumb_dir);
-    h[kThumbCmc] = profile.thumb_cmc.x() * thumb_dir + profile.thumb_cmc.y() * e2 +
-                   profile.thumb_cmc.z() * n_t;
-  }
+  h[kThumbCmc] = palm.cmc;
+  h[kThumbMcp] = palm.cmc + profile.kappa_thumb * thumb_dir;
   for (int f = 0; f < kNumFingers; ++f) {
     FingerFrame frame;
     Eigen::Vector3d rest;

@@ -63,7 +63,7 @@ HandProfile HandProfile::DefaultAdult(Handedness h) {
   constexpr double kHandLength = 0.185;
   HandProfile p;
   p.handedness = h;
-  p.kappa_thumb = 0.058;
+  p.kappa_thumb = 0.251 * kHandLength;  // thumb metacarpal
   p.kappa_index = 0.086;
   p.kappa_little = 0.075;
   p.lambda = 0.67;
@@ -74,7 +74,10 @@ HandProfile HandProfile::DefaultAdult(Handedness h) {
                     {0.277 * kHandLength, 0.170 * kHandLength, 0.108 * kHandLength},
                     {0.259 * kHandLength, 0.165 * kHandLength, 0.107 * kHandLength},
                     {0.206 * kHandLength, 0.117 * kHandLength, 0.093 * kHandLength}}};
-  p.thumb_cmc = Eigen::Vector3d(0.024, -0.006, 0.004);
+  // CMC: 28 mm from the wrist centre, radial and distal, slightly palmar.
+  p.thumb_cmc = Eigen::Vector3d(0.020, 0.019, 0.006);
+  p.middle_mcp_offset = Eigen::Vector2d(0.004, 0.0);
+  p.ring_mcp_offset = Eigen::Vector2d(0.004, 0.0);
   // Relaxed fingers point closer to parallel than the radial directions
   // wrist->MCP do: index and middle turn toward the ulnar side, ring and
   // pinky toward the radial side (rotation about v_P, right-hand rule).
@@ -119,6 +122,12 @@ absl::Status HandProfile::Validate() const {
     }
   }
   if (!thumb_cmc.allFinite()) return absl::InvalidArgumentError("profile.thumb_cmc must be finite");
+  if (!middle_mcp_offset.allFinite() || !ring_mcp_offset.allFinite()) {
+    return absl::InvalidArgumentError("profile.middle/ring_mcp_offset must be finite");
+  }
+  if (thumb_cmc.norm() > 0.8 * kappa_index) {
+    return absl::InvalidArgumentError("profile.thumb_cmc must lie within 0.8 kappa_index of the wrist");
+  }
   if (!Finite(thumb_rest_tau) || !Finite(thumb_rest_spread) || thumb_rest_spread <= 0 ||
       thumb_rest_spread >= std::numbers::pi) {
     return absl::InvalidArgumentError("profile.thumb_rest_tau/spread must be finite, spread within (0, 180) degrees");

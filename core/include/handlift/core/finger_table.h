@@ -73,7 +73,9 @@ struct HandTables {
   std::array<std::shared_ptr<const FingerTable>, kNumFingers> finger;
 };
 
-// Builds (or returns cached) tables for a profile. The cache is keyed by the
+// Builds (or returns cached) tables for a profile. The tables are normalised
+// to unit finger length (finger_length() == 1): divide plane coordinates by
+// profile.FingerLength(f) before Lookup(). The cache is keyed by the
 // bone-length ratios, limits and options; it is thread-safe and bounded.
 absl::StatusOr<std::shared_ptr<const HandTables>> GetHandTables(
     const HandProfile& profile, const FingerTableOptions& options = {});

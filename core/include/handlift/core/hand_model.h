@@ -52,6 +52,11 @@ struct FingerFrame {
 struct PalmShape {
   std::array<Eigen::Vector3d, 5> points;  // wrist, index, middle, ring, little MCP
   Eigen::Vector3d u_index, u_little;      // unit edge directions
+  // T_T's apex (the thumb CMC) and its hinge: u_root = unit(x2 - cmc); the
+  // thumb edge is cos(spread) u_root + sin(spread) (cos(tau) radial_root +
+  // sin(tau) normal_root), with normal_root the part of v_P normal to
+  // u_root and radial_root = normal_root x u_root's radial-side partner.
+  Eigen::Vector3d cmc, u_root, normal_root, radial_root;
   static PalmShape FromProfile(const HandProfile& p);
 };
 

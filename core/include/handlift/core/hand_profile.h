@@ -54,8 +54,8 @@ struct ModelLimits {
 struct HandProfile {
   Handedness handedness = Handedness::kRight;
 
-  // Triangle sides of eq. (4): wrist->thumb MCP, wrist->index MCP,
-  // wrist->little MCP.
+  // Triangle sides of eq. (4): thumb root -> thumb MCP (the thumb
+  // metacarpal, see thumb_cmc), wrist -> index MCP, wrist -> little MCP.
   double kappa_thumb = 0;
   double kappa_index = 0;
   double kappa_little = 0;
@@ -63,6 +63,11 @@ struct HandProfile {
   // x3 = lambda x2 + (1 - lambda) x5, x4 = rho x2 + (1 - rho) x5, 1 > lambda > rho > 0.
   double lambda = 0;
   double rho = 0;
+  // Generalisation of eq. (2): real MCPs form an arch, not a line. Offsets of
+  // x3 and x4 from the line, in metres: [0] in T_P's plane, perpendicular to
+  // the line, toward the fingers; [1] along v_P. Zero is the paper's model.
+  Eigen::Vector2d middle_mcp_offset = Eigen::Vector2d::Zero();
+  Eigen::Vector2d ring_mcp_offset = Eigen::Vector2d::Zero();
   // The T_P angle: angle(u_I, u_L) at the wrist.
   double palm_angle = 0;
 
@@ -71,10 +76,12 @@ struct HandProfile {
   // thumb's third entry is unused and must be 0.
   std::array<std::array<double, 3>, kNumFingers> bone_length{};
 
-  // The thumb CMC (MediaPipe joint 1, which the paper's 20-point model does
-  // not have) is a point rigid with T_T: its coordinates in T_T's frame
-  // (e1 along wrist->thumb MCP, e2 in T_T's plane toward the index MCP side,
-  // e3 = T_T's palm-side normal), metres.
+  // The thumb CMC (MediaPipe joint 1, absent from the paper's 20 points) is
+  // the apex of the thumb triangle T_T = (CMC, thumb MCP, index MCP): a point
+  // rigid with T_P, given in the hand frame (see hand_model.h), metres. The
+  // thumb metacarpal CMC -> MCP has the fixed length kappa_thumb, and T_T
+  // turns about its edge CMC -> index MCP. thumb_cmc = 0 puts the apex at the
+  // wrist: exactly the paper's T_T.
   Eigen::Vector3d thumb_cmc = Eigen::Vector3d::Zero();
 
   // Rest direction of each finger's plane inside its triangle, as an angle

@@ -64,6 +64,15 @@ struct LiftOptions {
   // reprojection error when the tip ray leaves the pose undetermined:
   // a bend of 1 rad costs as much as `prior_px` pixels of reprojection error.
   double prior_px = 0.5;
+  // Strength of the "least tilted palm" prior. Near a fronto-parallel view
+  // the 2D of a small planar palm hardly tells its tilt (foreshortening is
+  // second order in the angle), and image noise biases the fit toward
+  // tilted, too-near palms. A palm normal at angle t from its viewing ray
+  // costs (tilt_prior * sigma * sin t)^2 px^2, where sigma is the pixel noise
+  // estimated from the palm's own residual: the MAP weight of a prior
+  // exp(-tilt_prior^2 sin^2 t / 2), so exact input is not biased at all and
+  // noisy input is steadied. 0 disables it.
+  double tilt_prior = 7.0;
   // Thresholds for the ambiguity flags.
   double collapse_px = 4.0;            // palm extent below which it collapsed
   double ray_plane_angle_deg = 8.0;    // ray-in-plane angle

@@ -1,0 +1,213 @@
+#include "handlift/core/finger_table.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <tuple>
+
+#include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
+
+namespace handlift {
+
+absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<double, 3>& bones,
+                                               const std::array<double, 3>& theta_min,
+                                               const std::array<double, 3>& theta_max,
+                                               const FingerTableOptions& options) {
+  if (num_bones != 2 && num_bones != 3) {
+    return absl::InvalidArgumentError(absl::StrCat("finger table: num_bones must be 2 or 3, got ", num_bones));
+  }
+  if (options.cells_per_side < 8 || options.cells_per_side > 2048) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("finger table: cells_per_side must be in [8, 2048], got ", options.cells_per_side));
+  }
+  if (options.samples_per_joint < 0 || options.samples_per_joint > 4096) {
+    return absl::InvalidArgumentError("finger table: samples_per_joint must be in [0, 4096]");
+  }
+  FingerTable t;
+  t.num_bones_ = num_bones;
+  t.n_ = options.cells_per_side;
+  t.length_ = 0;
+  for (int k = 0; k < num_bones; ++k) {
+    if (!std::isfinite(bones[k]) || bones[k] <= 0) {
+      return absl::InvalidArgumentError(absl::StrCat("finger table: bone ", k, " must be > 0, got ", bones[k]));
+    }
+    if (!std::isfinite(theta_min[k]) || !std::isfinite(theta_max[k]) || theta_min[k] > theta_max[k]) {
+      return absl::InvalidArgumentError(absl::StrCat("finger table: bad limits for joint ", k));
+    }
+    t.bones_[k] = bones[k];
+    t.length_ += bones[k];
+    t.qmin_[k] = theta_min[k];
+    t.qscale_[k] = (theta_max[k] - theta_min[k]) / 65535.0;
+  }
+  const int n = t.n_;
+  const double inv_cell = n / (2.0 * t.length_);
+  int samples = options.samples_per_joint;
+  if (samples == 0) samples = num_bones == 3 ? std::max(48, n / 2) : std::max(256, 4 * n);
+
+  // Pass 1: every sampled compliant pose votes for the cell its tip lands
+  // in; the cell keeps the least-l1 pose (the paper's "most probable").
+  const size_t cells = static_cast<size_t>(n) * n;
+  std::vector<double> best_l1(cells, std::numeric_limits<double>::infinity());
+  std::vector<std::array<double, 3>> best(cells, {0, 0, 0});
+  auto angle = [&](int k, int i) {
+    return samples == 1 ? theta_min[k]
+                        : theta_min[k] + (theta_max[k] - theta_min[k]) * i / (samples - 1);
+  };
+  auto vote = [&](const std::array<double, 3>& th) {
+    double phi = 0, a = 0, b = 0, l1 = 0;
+    for (int k = 0; k < num_bones; ++k) {
+      phi += th[k];
+      a += bones[k] * std::cos(phi);
+      b += bones[k] * std::sin(phi);
+      l1 += std::abs(th[k]);
+    }
+    const int ia = std::clamp(static_cast<int>((a + t.length_) * inv_cell), 0, n - 1);
+    const int ib = std::clamp(static_cast<int>((b + t.length_) * inv_cell), 0, n - 1);
+    const size_t c = static_cast<size_t>(ia) * n + ib;
+    if (l1 < best_l1[c]) {
+      best_l1[c] = l1;
+      best[c] = th;
+    }
+  };
+  if (num_bones == 3) {
+    for (int i = 0; i < samples; ++i)
+      for (int j = 0; j < samples; ++j)
+        for (int k = 0; k < samples; ++k) vote({angle(0, i), angle(1, j), angle(2, k)});
+  } else {
+    for (int i = 0; i < samples; ++i)
+      for (int j = 0; j < samples; ++j) vote({angle(0, i), angle(1, j), 0.0});
+  }
+
+  // Pass 2: unreached cells take the pose of the nearest reached cell
+  // (Euclidean, by cell centres), by two-pass 8-neighbour propagation of the
+  // nearest seed (dead reckoning; exact up to rare ties at cell level).
+  t.reached_.assign(cells, 0);
+  std::vector<int> seed(cells, -1);
+  std::vector<double> dist(cells, std::numeric_limits<double>::infinity());
+  for (size_t c = 0; c < cells; ++c) {
+    if (std::isfinite(best_l1[c])) {
+      t.reached_[c] = 1;
+      seed[c] = static_cast<int>(c);
+      dist[c] = 0;
+    }
+  }
+  auto relax = [&](int ia, int ib, int na, int nb) {
+    if (na < 0 || nb < 0 || na >= n || nb >= n) return;
+    const size_t c = static_cast<size_t>(ia) * n + ib;
+    const int s = seed[static_cast<size_t>(na) * n + nb];
+    if (s < 0) return;
+    const double da = ia - s / n, db = ib - s % n;
+    const double d = da * da + db * db;
+    if (d < dist[c]) {
+      dist[c] = d;
+      seed[c] = s;
+    }
+  };
+  for (int pass = 0; pass < 2; ++pass) {
+    for (int ia = 0; ia < n; ++ia)
+      for (int ib = 0; ib < n; ++ib) {
+        relax(ia, ib, ia - 1, ib - 1);
+        relax(ia, ib, ia - 1, ib);
+        relax(ia, ib, ia - 1, ib + 1);
+        relax(ia, ib, ia, ib - 1);
+      }
+    for (int ia = n - 1; ia >= 0; --ia)
+      for (int ib = n - 1; ib >= 0; --ib) {
+        relax(ia, ib, ia + 1, ib + 1);
+        relax(ia, ib, ia + 1, ib);
+        relax(ia, ib, ia + 1, ib - 1);
+        relax(ia, ib, ia, ib + 1);
+      }
+  }
+  t.cells_.resize(cells);
+  for (size_t c = 0; c < cells; ++c) {
+    const std::array<double, 3>& th = seed[c] >= 0 ? best[seed[c]] : best[0];
+    for (int k = 0; k < 3; ++k) {
+      double q = 0;
+      if (k < num_bones && t.qscale_[k] > 0) q = std::round((th[k] - t.qmin_[k]) / t.qscale_[k]);
+      t.cells_[c][k] = static_cast<uint16_t>(std::clamp(q, 0.0, 65535.0));
+    }
+  }
+  return t;
+}
+
+void FingerTable::Lookup(double a, double b, double* theta, bool* reachable) const {
+  const double inv_cell = n_ / (2.0 * length_);
+  const int ia = std::clamp(static_cast<int>(std::floor((a + length_) * inv_cell)), 0, n_ - 1);
+  const int ib = std::clamp(static_cast<int>(std::floor((b + length_) * inv_cell)), 0, n_ - 1);
+  const size_t c = static_cast<size_t>(ia) * n_ + ib;
+  for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cells_[c][k];
+  if (reachable != nullptr) *reachable = reached_[c] != 0;
+}
+
+double FingerTable::reachable_fraction() const {
+  size_t r = 0;
+  for (uint8_t v : reached_) r += v;
+  return reached_.empty() ? 0.0 : static_cast<double>(r) / reached_.size();
+}
+
+namespace {
+
+using TableKey = std::tuple<int, int, int, std::array<int64_t, 3>, std::array<int64_t, 6>>;
+
+int64_t Quantise(double v) { return static_cast<int64_t>(std::llround(v * 1e6)); }
+
+struct TableCache {
+  absl::Mutex mu;
+  std::map<TableKey, std::shared_ptr<const FingerTable>> tables ABSL_GUARDED_BY(mu);
+};
+
+TableCache& Cache() {
+  static auto* cache = new TableCache;
+  return *cache;
+}
+
+constexpr size_t kMaxCachedTables = 512;
+
+}  // namespace
+
+absl::StatusOr<std::shared_ptr<const HandTables>> GetHandTables(const HandProfile& profile,
+                                                                const FingerTableOptions& options) {
+  auto tables = std::make_shared<HandTables>();
+  for (int f = 0; f < kNumFingers; ++f) {
+    const int nb = NumBones(f);
+    const double length = profile.FingerLength(f);
+    if (!(length > 0) || !std::isfinite(length)) {
+      return absl::InvalidArgumentError(absl::StrCat("profile: finger ", f, " has no positive length"));
+    }
+    // Normalised to unit finger length: hands that differ only in size
+    // share one table.
+    std::array<double, 3> ratio{0, 0, 0}, lo{0, 0, 0}, hi{0, 0, 0};
+    std::array<int64_t, 3> kr{};
+    std::array<int64_t, 6> kl{};
+    for (int k = 0; k < nb; ++k) {
+      ratio[k] = std::round(profile.bone_length[f][k] / length * 1e6) / 1e6;
+      lo[k] = profile.limits.theta_min[f][k];
+      hi[k] = profile.limits.theta_max[f][k];
+      kr[k] = Quantise(ratio[k]);
+      kl[2 * k] = Quantise(lo[k]);
+      kl[2 * k + 1] = Quantise(hi[k]);
+    }
+    const TableKey key{nb, options.cells_per_side, options.samples_per_joint, kr, kl};
+    std::shared_ptr<const FingerTable> table;
+    {
+      absl::MutexLock lock(&Cache().mu);
+      auto it = Cache().tables.find(key);
+      if (it != Cache().tables.end()) table = it->second;
+    }
+    if (table == nullptr) {
+      auto built = FingerTable::Build(nb, ratio, lo, hi, options);
+      if (!built.ok()) return built.status();
+      table = std::make_shared<const FingerTable>(*std::move(built));
+      absl::MutexLock lock(&Cache().mu);
+      if (Cache().tables.size() >= kMaxCachedTables) Cache().tables.clear();
+      Cache().tables.emplace(key, table);
+    }
+    tables->finger[f] = std::move(table);
+  }
+  return std::shared_ptr<const HandTables>(std::move(tables));
+}
+
+}  // namespace handlift

@@ -1,0 +1,870 @@
+// Fast Lifting, Algorithm 1 of the paper, organised as the paper's algebra
+// suggests (§2.4): the palm triangle T_P is a rigid body and is lifted
+// first (its pose is what the 2D of o, x2..x5 determine); the thumb MCP then
+// lies on a sphere of radius kappa_T about o, cut by its ray; each finger's
+// tip then lies on its ray and, through the plane embedding, on the finger's
+// lookup table. Every step minimises the reprojection error of the joints it
+// owns, so the skeleton fit (Algorithm 1 steps 5-11) and the perspective
+// constraint (step 13) are satisfied together rather than by alternating
+// projections: Gauss-Newton is the iteration, capped by max_iterations.
+#include "handlift/core/lifter.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/SVD>
+
+#include "absl/strings/str_cat.h"
+#include "lift_internal.h"
+
+namespace handlift {
+namespace internal {
+
+Chain MakeChain(const HandProfile& profile, const PalmShape& palm, const HandTables& tables, int f,
+                const Eigen::Matrix3d& rotation, const Eigen::Vector3d& wrist,
+                const Eigen::Vector3d& thumb_dir_in_hand) {
+  Chain c;
+  c.finger = f;
+  c.num_bones = NumBones(f);
+  c.bones = profile.bone_length[f].data();
+  c.length = profile.FingerLength(f);
+  c.table = tables.finger[f].get();
+  Eigen::Vector3d rest, normal;
+  FingerRestFrameInHand(profile, palm, f, thumb_dir_in_hand, &rest, &normal);
+  const Eigen::Vector3d base_in_hand =
+      f == kThumb ? Eigen::Vector3d(palm.cmc + profile.kappa_thumb * thumb_dir_in_hand)
+                  : palm.points[f];
+  c.base = rotation * base_in_hand + wrist;
+  c.rest = rotation * rest;
+  c.normal = rotation * normal;
+  for (int k = 0; k < 3; ++k) {
+    c.theta_min[k] = profile.limits.theta_min[f][k];
+    c.theta_max[k] = profile.limits.theta_max[f][k];
+  }
+  c.gamma_min = profile.limits.gamma_min;
+  c.gamma_max = profile.limits.gamma_max;
+  return c;
+}
+
+}  // namespace internal
+
+namespace {
+
+using internal::Chain;
+using internal::ExpSO3;
+using internal::Skew;
+
+constexpr double kMinDepth = 1e-3;
+constexpr int kPalmJoints[5] = {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp};
+
+struct Observations {
+  std::array<Eigen::Vector2d, kNumJoints> px;
+  std::array<Eigen::Vector3d, kNumJoints> ray;  // unit
+  std::array<double, kNumJoints> w;
+  JointMask mask = 0;
+  bool Has(int j) const { return (mask >> j) & 1u; }
+};
+
+struct Projector {
+  double fx, fy, cx, cy;
+  Eigen::Vector2d Residual(const Eigen::Vector3d& q, const Eigen::Vector2d& px) const {
+    const double z = std::max(q.z(), kMinDepth);
+    return {fx * q.x() / z + cx - px.x(), fy * q.y() / z + cy - px.y()};
+  }
+  Eigen::Matrix<double, 2, 3> Jacobian(const Eigen::Vector3d& q) const {
+    const double z = std::max(q.z(), kMinDepth);
+    Eigen::Matrix<double, 2, 3> j;
+    j << fx / z, 0, -fx * q.x() / (z * z), 0, fy / z, -fy * q.y() / (z * z);
+    return j;
+  }
+};
+
+// Observation model of the chain solver for 2D keypoints (pixels).
+struct ImageModel {
+  static constexpr int kDim = 2;
+  const Observations* obs;
+  const Projector* proj;
+  bool use_all;
+  bool Uses(int joint, bool is_tip) const {
+    return obs->Has(joint) && (is_tip || use_all);
+  }
+  double Weight(int joint) const { return obs->w[joint]; }
+  Eigen::Vector2d Residual(int joint, const Eigen::Vector3d& q) const {
+    return proj->Residual(q, obs->px[joint]);
+  }
+  Eigen::Matrix<double, 2, 3> Jacobian(int, const Eigen::Vector3d& q) const {
+    return proj->Jacobian(q);
+  }
+};
+
+struct PalmSolution {
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d wrist;
+  double cost = std::numeric_limits<double>::infinity();
+  int iterations = 0;
+};
+
+struct ChainSolution {
+  double gamma = 0;
+  std::array<double, 3> theta{0, 0, 0};
+  double cost = 0;     // reprojection + prior
+  double reproj = 0;   // weighted squared pixels
+  int used = 0;        // observed joints
+};
+
+struct HandSolution {
+  HandPose pose;
+  double cost = std::numeric_limits<double>::infinity();
+  double reproj = 0;
+  int used = 0;
+  int iterations = 0;
+  uint32_t flags = 0;
+};
+
+class FrameSolver {
+ public:
+  FrameSolver(const HandProfile& profile, const HandTables& tables, const LiftOptions& options,
+              const Projector& proj, const Observations& obs, const HandPose* previous)
+      : profile_(profile),
+        palm_(PalmShape::FromProfile(profile)),
+        tables_(tables),
+        options_(options),
+        proj_(proj),
+        obs_(obs),
+        previous_(previous),
+        model_{&obs, &proj, options.use_all_joints},
+        prior_w_(options.prior_px * options.prior_px) {
+    palm_centroid_.setZero();
+    for (const Eigen::Vector3d& p : palm_.points) palm_centroid_ += p / 5.0;
+  }
+
+  HandSolution Solve() {
+    std::vector<PalmSolution> candidates;
+    auto add = [&](const PalmSolution& s) {
+      if (!std::isfinite(s.cost)) return;
+      for (const PalmSolution& c : candidates) {
+        if (internal::RotationDistance(c.rotation, s.rotation) < 0.05 &&
+            (c.wrist - s.wrist).norm() < 0.005) {
+          return;
+        }
+      }
+      candidates.push_back(s);
+    };
+    if (previous_ != nullptr) {
+      add(RefinePalm(previous_->hand_rotation, previous_->wrist));
+    }
+    Eigen::Matrix3d r[2];
+    Eigen::Vector3d o[2];
+    const int n = WeakPerspectiveInit(r, o);
+    for (int i = 0; i < n; ++i) add(RefinePalm(r[i], o[i]));
+    // The palm's residual tells the noise level (its 2n - 6 degrees of
+    // freedom); the tilt prior is then weighed by it and the palms refit.
+    if (options_.tilt_prior > 0 && !candidates.empty()) {
+      double best_palm = std::numeric_limits<double>::infinity();
+      for (const PalmSolution& c : candidates) best_palm = std::min(best_palm, c.cost);
+      const Eigen::Vector3d* pts[6];
+      int joints[6];
+      const int dof = 2 * PalmPoints(pts, joints) - 6;
+      const double sigma = std::min(10.0, std::sqrt(best_palm / dof));
+      tilt_w_ = options_.tilt_prior * sigma;
+      std::vector<PalmSolution> refit;
+      refit.swap(candidates);
+      for (const PalmSolution& c : refit) add(RefinePalm(c.rotation, c.wrist));
+    }
+
+    HandSolution best;
+    double best_total = std::numeric_limits<double>::infinity();
+    double runner_up_reproj = std::numeric_limits<double>::infinity();
+    for (const PalmSolution& palm : candidates) {
+      HandSolution s = SolveRest(palm);
+      RefineJointly(&s);
+      double total = s.cost;
+      if (previous_ != nullptr) {
+        const double d = internal::RotationDistance(previous_->hand_rotation, palm.rotation);
+        total += kTemporalPxPerRad * kTemporalPxPerRad * d * d;
+      }
+      if (total < best_total) {
+        runner_up_reproj = std::min(runner_up_reproj, best.cost);
+        best_total = total;
+        best = s;
+      } else {
+        runner_up_reproj = std::min(runner_up_reproj, s.cost);
+      }
+    }
+    if (std::isfinite(runner_up_reproj) &&
+        runner_up_reproj < options_.flip_ratio * best.cost + best.used * 0.25) {
+      best.flags |= kPalmFlipAmbiguous;
+    }
+    AddPalmFlags(best);
+    if (previous_ != nullptr && (best.flags & kAmbiguityMask) != 0) {
+      best.flags |= kResolvedFromPrevious;
+    }
+    return best;
+  }
+
+ private:
+  static constexpr double kTemporalPxPerRad = 5.0;
+  static constexpr uint32_t kAmbiguityMask = 0xffffu;
+
+  // Scaled-orthographic pose of the planar palm: the two mirror solutions
+  // of a planar shape seen from afar. Returns how many it produced.
+  int WeakPerspectiveInit(Eigen::Matrix3d* r, Eigen::Vector3d* o) const {
+    Eigen::Vector2d pbar = Eigen::Vector2d::Zero(), mbar = Eigen::Vector2d::Zero();
+    double wsum = 0;
+    Eigen::Vector2d m[5];
+    for (int i = 0; i < 5; ++i) {
+      const int j = kPalmJoints[i];
+      m[i] = obs_.ray[j].head<2>() / obs_.ray[j].z();
+      pbar += obs_.w[j] * palm_.points[i].head<2>();
+      mbar += obs_.w[j] * m[i];
+      wsum += obs_.w[j];
+    }
+    pbar /= wsum;
+    mbar /= wsum;
+    Eigen::Matrix2d spp = Eigen::Matrix2d::Zero(), smp = Eigen::Matrix2d::Zero();
+    for (int i = 0; i < 5; ++i) {
+      const double w = obs_.w[kPalmJoints[i]];
+      const Eigen::Vector2d dp = palm_.points[i].head<2>() - pbar;
+      const Eigen::Vector2d dm = m[i] - mbar;
+      spp += w * dp * dp.transpose();
+      smp += w * dm * dp.transpose();
+    }
+    if (std::abs(spp.determinant()) < 1e-18) return 0;
+    const Eigen::Matrix2d a = smp * spp.inverse();
+    const Eigen::Vector2d c1 = a.col(0), c2 = a.col(1);
+    const double s = c1.squaredNorm() + c2.squaredNorm();
+    const double d = c1.squaredNorm() * c2.squaredNorm() - std::pow(c1.dot(c2), 2);
+    if (!(s > 0)) return 0;
+    const double k = 2.0 / (s + std::sqrt(std::max(0.0, s * s - 4 * d)));  // z0^2
+    const double z0 = std::sqrt(k);
+    const double r1z = std::sqrt(std::max(0.0, 1 - k * c1.squaredNorm()));
+    double r2z = std::sqrt(std::max(0.0, 1 - k * c2.squaredNorm()));
+    if (c1.dot(c2) * r1z > 0) r2z = -r2z;
+    for (int sol = 0; sol < 2; ++sol) {
+      const double sign = sol == 0 ? 1.0 : -1.0;
+      Eigen::Vector3d e1(c1.x() * z0, c1.y() * z0, sign * r1z);
+      Eigen::Vector3d e2(c2.x() * z0, c2.y() * z0, sign * r2z);
+      e1.normalize();
+      e2 = (e2 - e2.dot(e1) * e1).normalized();
+      r[sol].col(0) = e1;
+      r[sol].col(1) = e2;
+      r[sol].col(2) = e1.cross(e2);
+      const Eigen::Vector3d centre = z0 * Eigen::Vector3d(mbar.x(), mbar.y(), 1.0);
+      o[sol] = centre - r[sol] * Eigen::Vector3d(pbar.x(), pbar.y(), 0.0);
+    }
+    return 2;
+  }
+
+  // The rigid palm: o, x2..x5 and, when observed, the thumb CMC (T_T's
+  // apex, rigid with T_P).
+  int PalmPoints(const Eigen::Vector3d** pts, int* joints) const {
+    int n = 0;
+    for (int i = 0; i < 5; ++i) {
+      pts[n] = &palm_.points[i];
+      joints[n++] = kPalmJoints[i];
+    }
+    if (UseJoint(kThumbCmc)) {
+      pts[n] = &palm_.cmc;
+      joints[n++] = kThumbCmc;
+    }
+    return n;
+  }
+
+  double PalmCost(const Eigen::Matrix3d& r, const Eigen::Vector3d& o) const {
+    const Eigen::Vector3d* pts[6];
+    int joints[6];
+    const int n = PalmPoints(pts, joints);
+    double cost = 0;
+    for (int i = 0; i < n; ++i) {
+      cost += obs_.w[joints[i]] * proj_.Residual(r * *pts[i] + o, obs_.px[joints[i]]).squaredNorm();
+    }
+    return cost + TiltResidual(r, o).squaredNorm();
+  }
+
+  // The least-tilt prior's residual: tilt_prior_px times the part of the
+  // palm normal across the viewing ray of the palm's centre.
+  Eigen::Vector3d TiltResidual(const Eigen::Matrix3d& r, const Eigen::Vector3d& o) const {
+    if (tilt_w_ <= 0) return Eigen::Vector3d::Zero();
+    const Eigen::Vector3d c = (r * palm_centroid_ + o).normalized();
+    const Eigen::Vector3d n = r.col(2);
+    return tilt_w_ * (n - n.dot(c) * c);
+  }
+  // d TiltResidual / d omega (the viewing ray's own motion neglected).
+  Eigen::Matrix3d TiltJacobian(const Eigen::Matrix3d& r, const Eigen::Vector3d& o) const {
+    const Eigen::Vector3d c = (r * palm_centroid_ + o).normalized();
+    return -tilt_w_ * (Eigen::Matrix3d::Identity() - c * c.transpose()) * Skew(r.col(2));
+  }
+
+  // Levenberg-Marquardt on the 6-dof rigid palm.
+  PalmSolution RefinePalm(Eigen::Matrix3d r, Eigen::Vector3d o) const {
+    PalmSolution s;
+    if (!r.allFinite() || !o.allFinite() || o.z() <= kMinDepth) return s;
+    double cost = PalmCost(r, o);
+    double mu = 1e-3;
+    int it = 0;
+    for (; it < options_.max_iterations; ++it) {
+      Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
+      Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+      const Eigen::Vector3d* pts[6];
+      int joints[6];
+      const int np = PalmPoints(pts, joints);
+      for (int i = 0; i < np; ++i) {
+        const int jn = joints[i];
+        const Eigen::Vector3d rp = r * *pts[i];
+        const Eigen::Vector3d q = rp + o;
+        const Eigen::Vector2d res = proj_.Residual(q, obs_.px[jn]);
+        const Eigen::Matrix<double, 2, 3> jq = proj_.Jacobian(q);
+        Eigen::Matrix<double, 2, 6> j;
+        j.leftCols<3>() = -jq * Skew(rp);
+        j.rightCols<3>() = jq;
+        h.noalias() += obs_.w[jn] * j.transpose() * j;
+        g.noalias() += obs_.w[jn] * j.transpose() * res;
+      }
+      if (tilt_w_ > 0) {
+        const Eigen::Matrix3d jt = TiltJacobian(r, o);
+        h.topLeftCorner<3, 3>() += jt.transpose() * jt;
+        g.head<3>() += jt.transpose() * TiltResidual(r, o);
+      }
+      bool accepted = false;
+      Eigen::Matrix<double, 6, 1> step;
+      for (int tries = 0; tries < 6 && !accepted; ++tries) {
+        Eigen::Matrix<double, 6, 6> hd = h;
+        for (int k = 0; k < 6; ++k) hd(k, k) += mu * (h(k, k) + 1e-9);
+        step = -hd.ldlt().solve(g);
+        const Eigen::Matrix3d r2 = ExpSO3(step.head<3>()) * r;
+        const Eigen::Vector3d o2 = o + step.tail<3>();
+        const double c2 = o2.z() > kMinDepth ? PalmCost(r2, o2) : std::numeric_limits<double>::infinity();
+        if (c2 <= cost) {
+          r = r2;
+          o = o2;
+          cost = c2;
+          mu = std::max(1e-7, mu * 0.3);
+          accepted = true;
+        } else {
+          mu *= 10;
+        }
+      }
+      // Stop once the update moves the palm by less than the tolerance in
+      // the image (rotation times the palm size, translation over depth).
+      const double move_px = proj_.fx * (step.head<3>().norm() * profile_.kappa_index +
+                                         step.tail<3>().norm()) / std::max(o.z(), kMinDepth);
+      if (!accepted || move_px < options_.tolerance_px) {
+        ++it;
+        break;
+      }
+    }
+    // Re-orthonormalise against drift.
+    Eigen::JacobiSVD<Eigen::Matrix3d> svd(r, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    r = svd.matrixU() * svd.matrixV().transpose();
+    s.rotation = r;
+    s.wrist = o;
+    s.cost = PalmCost(r, o);
+    s.iterations = it;
+    return s;
+  }
+
+  // Thumb MCP: cost of a thumb direction (hand frame).
+  double ThumbCost(const PalmSolution& palm, double tau, double spread,
+                   bool with_prior = true) const {
+    const Eigen::Vector3d dir = ThumbDirectionInHand(profile_, tau, spread);
+    const Eigen::Vector3d x1 =
+        palm.rotation * (palm_.cmc + profile_.kappa_thumb * dir) + palm.wrist;
+    const double cost = obs_.w[kThumbMcp] * proj_.Residual(x1, obs_.px[kThumbMcp]).squaredNorm();
+    if (!with_prior) return cost;
+    const double tau0 = previous_ ? previous_->thumb_tau : profile_.thumb_rest_tau;
+    const double spread0 = previous_ ? previous_->thumb_spread : profile_.thumb_rest_spread;
+    const double pw = options_.prior_px * options_.prior_px;
+    return cost + pw * ((tau - tau0) * (tau - tau0) + (spread - spread0) * (spread - spread0));
+  }
+
+  bool UseJoint(int j) const { return options_.use_all_joints && obs_.Has(j); }
+
+  void ClampThumb(double* tau, double* spread) const {
+    *tau = std::clamp(*tau, profile_.limits.tau_min, profile_.limits.tau_max);
+    *spread = std::clamp(*spread, profile_.limits.thumb_spread_min, profile_.limits.thumb_spread_max);
+  }
+
+  // The thumb candidates: the two cuts of the MCP ray with the sphere of
+  // radius kappa_T around T_T's apex (or the nearest point if it misses);
+  // each is exact for the MCP, so no further refinement is needed.
+  int ThumbCandidates(const PalmSolution& palm, double tau[2], double spread[2], bool* ambiguous) const {
+    const Eigen::Vector3d& d = obs_.ray[kThumbMcp];
+    const Eigen::Vector3d o = palm.rotation * palm_.cmc + palm.wrist;
+    const double dotp = d.dot(o);
+    const double disc = dotp * dotp - o.squaredNorm() + profile_.kappa_thumb * profile_.kappa_thumb;
+    double s[2];
+    int n = 0;
+    if (disc > 0) {
+      const double r = std::sqrt(disc);
+      s[n++] = dotp - r;
+      s[n++] = dotp + r;
+    } else {
+      s[n++] = dotp;
+    }
+    int feasible = 0, m = 0;
+    for (int i = 0; i < n; ++i) {
+      if (s[i] <= kMinDepth) continue;
+      const Eigen::Vector3d dir_cam = (s[i] * d - o).normalized();
+      double t, sp;
+      ThumbAnglesFromDirection(profile_, palm.rotation.transpose() * dir_cam, &t, &sp);
+      const double t0 = t, s0 = sp;
+      ClampThumb(&t, &sp);
+      if (std::abs(t - t0) < 1e-9 && std::abs(sp - s0) < 1e-9) ++feasible;
+      tau[m] = t;
+      spread[m] = sp;
+      ++m;
+    }
+    if (m == 0) {  // ray behind the camera: fall back to the rest pose
+      tau[0] = profile_.thumb_rest_tau;
+      spread[0] = profile_.thumb_rest_spread;
+      ClampThumb(&tau[0], &spread[0]);
+      m = 1;
+    }
+    *ambiguous = feasible == 2 && n == 2 && (s[1] - s[0]) > 0.005;
+    return m;
+  }
+
+  // ---- finger chains ----
+
+  // Tip-ray search: the depth of the tip along its ray decides the plane
+  // angle and the plane point, whose LUT pose is scored. Returns the best
+  // sample's angles.
+  void SearchTipDepth(const Chain& c, const double* center, double* gamma, double* theta) const {
+    const int tip = TipJoint(c.finger);
+    const Eigen::Vector3d& d = obs_.ray[tip];
+    const double s0 = d.dot(c.base);
+    const double h2 = c.length * c.length - (c.base.squaredNorm() - s0 * s0);
+    constexpr int kSamples = 20;
+    int count = 1;
+    double lo = s0, step = 0;
+    if (h2 > 0) {
+      const double h = std::sqrt(h2);
+      lo = std::max(kMinDepth, s0 - h);
+      step = (s0 + h - lo) / (kSamples - 1);
+      count = kSamples;
+    }
+    double best = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < count; ++i) {
+      const Eigen::Vector3d q = (lo + i * step) * d;
+      double psi, a, b;
+      c.Decompose(q, &psi, &a, &b);
+      const double g = std::clamp(psi, c.gamma_min, c.gamma_max);
+      if (g != psi) a = (q - c.base).dot(c.Direction(g));
+      double th[3];
+      c.Lookup(a, b, th);
+      const double cost = internal::ChainReproj(c, model_, g, th, nullptr) + internal::ChainPrior(c, prior_w_, g, th, center);
+      if (cost < best) {
+        best = cost;
+        *gamma = g;
+        for (int k = 0; k < c.num_bones; ++k) theta[k] = th[k];
+      }
+    }
+  }
+
+  ChainSolution SolveChain(const Chain& c, int f) const {
+    // Prior centre: the previous frame's angles in a sequence (temporal
+    // coherence resolves the depth ambiguity of a tip ray), else the
+    // straight finger (the paper's least-l1 choice).
+    double center[4];
+    PriorCenter(f, center);
+    ChainSolution s;
+    SearchTipDepth(c, center, &s.gamma, s.theta.data());
+    internal::RefineChain(c, model_, prior_w_, center, &s.gamma, s.theta.data());
+    s.reproj = internal::ChainReproj(c, model_, s.gamma, s.theta.data(), &s.used);
+    s.cost = s.reproj + internal::ChainPrior(c, prior_w_, s.gamma, s.theta.data(), center);
+    return s;
+  }
+
+  // Prior centre of finger f's (gamma, theta): the previous frame's angles in
+  // a sequence (temporal coherence resolves the depth ambiguity of a tip
+  // ray), else the least-bent finger (the paper's least-l1 choice).
+  void PriorCenter(int f, double* center) const {
+    center[0] = previous_ != nullptr ? previous_->gamma[f] : 0.0;
+    for (int k = 0; k < 3; ++k) {
+      center[k + 1] = previous_ != nullptr
+                          ? previous_->theta[f][k]
+                          : std::max(0.0, profile_.limits.theta_min[f][std::min(k, 2)]);
+    }
+  }
+
+  // Everything the data and priors say about a whole pose.
+  double TotalCost(const HandPose& pose, double* reproj_out, int* used_out) const {
+    const Joints3 j = ForwardKinematics(profile_, pose);
+    double reproj = 0;
+    int used = 0;
+    for (int i = 0; i < kNumJoints; ++i) {
+      if (!JointInFit(i)) continue;
+      reproj += obs_.w[i] * proj_.Residual(j[i], obs_.px[i]).squaredNorm();
+      ++used;
+    }
+    double prior = 0;
+    for (int f = 0; f < kNumFingers; ++f) {
+      double center[4];
+      PriorCenter(f, center);
+      prior += (pose.gamma[f] - center[0]) * (pose.gamma[f] - center[0]);
+      for (int k = 0; k < NumBones(f); ++k) {
+        prior += (pose.theta[f][k] - center[k + 1]) * (pose.theta[f][k] - center[k + 1]);
+      }
+    }
+    const double tau0 = previous_ ? previous_->thumb_tau : profile_.thumb_rest_tau;
+    const double spread0 = previous_ ? previous_->thumb_spread : profile_.thumb_rest_spread;
+    prior += (pose.thumb_tau - tau0) * (pose.thumb_tau - tau0) +
+             (pose.thumb_spread - spread0) * (pose.thumb_spread - spread0);
+    if (reproj_out != nullptr) *reproj_out = reproj;
+    if (used_out != nullptr) *used_out = used;
+    return reproj + prior_w_ * prior + TiltResidual(pose.hand_rotation, pose.wrist).squaredNorm();
+  }
+
+  bool JointInFit(int j) const {
+    if (!obs_.Has(j)) return false;
+    for (int r : kRequiredJoints) {
+      if (r == j) return true;
+    }
+    return options_.use_all_joints;
+  }
+
+  // Algorithm 1's coupling, done as one least-squares problem: the rotation
+  // R_hand is fitted to every joint (step 5 fits it to X and F), not only
+  // to the palm, so the fingers' bounded planes steady the palm under
+  // noise. Levenberg-Marquardt over all 27 pose parameters from the
+  // decomposed solution; bounds by projection.
+  void RefineJointly(HandSolution* sol) const {
+    constexpr int kN = 27;  // omega(3) t(3) tau spread, then gamma+theta per finger
+    auto offset = [](int f) { return f == kThumb ? 8 : 11 + 4 * (f - 1); };
+    HandPose pose = sol->pose;
+    double cost = TotalCost(pose, nullptr, nullptr);
+    double mu = 1e-3;
+    for (int it = 0; it < options_.max_iterations; ++it) {
+      Eigen::Matrix<double, kN, kN> h = Eigen::Matrix<double, kN, kN>::Zero();
+      Eigen::Matrix<double, kN, 1> g = Eigen::Matrix<double, kN, 1>::Zero();
+      const Joints3 q = ForwardKinematics(profile_, pose);
+      // Thumb angles move x1 and the thumb chain: numeric derivatives.
+      Joints3 dq_tau, dq_spread;
+      {
+        const double e = 1e-6;
+        HandPose a = pose;
+        a.thumb_tau += e;
+        dq_tau = ForwardKinematics(profile_, a);
+        a = pose;
+        a.thumb_spread += e;
+        dq_spread = ForwardKinematics(profile_, a);
+        for (int j = kThumbMcp; j <= kThumbTip; ++j) {
+          dq_tau[j] = (dq_tau[j] - q[j]) / e;
+          dq_spread[j] = (dq_spread[j] - q[j]) / e;
+        }
+      }
+      const Eigen::Vector3d thumb_dir =
+          ThumbDirectionInHand(profile_, pose.thumb_tau, pose.thumb_spread);
+      Chain chains[kNumFingers];
+      for (int f = 0; f < kNumFingers; ++f) {
+        chains[f] = internal::MakeChain(profile_, palm_, tables_, f, pose.hand_rotation, pose.wrist,
+                                        thumb_dir);
+      }
+      for (int j = 0; j < kNumJoints; ++j) {
+        if (!JointInFit(j)) continue;
+        const Eigen::Vector2d res = proj_.Residual(q[j], obs_.px[j]);
+        const Eigen::Matrix<double, 2, 3> jq = proj_.Jacobian(q[j]);
+        // Columns this joint depends on: palm 0..5, thumb 6..7, own chain.
+        Eigen::Matrix<double, 2, 12> jr = Eigen::Matrix<double, 2, 12>::Zero();
+        int cols[12];
+        int nc = 0;
+        jr.block<2, 3>(0, 0) = -jq * Skew(q[j] - pose.wrist);
+        jr.block<2, 3>(0, 3) = jq;
+        for (int k = 0; k < 6; ++k) cols[nc++] = k;
+        int finger = -1, k_in_chain = 0;
+        if (j >= kThumbMcp) {
+          finger = j <= kThumbTip ? kThumb : (j - 1) / 4;
+          k_in_chain = j - BaseJoint(finger);
+        }
+        if (finger == kThumb) {
+          jr.col(6) = jq * dq_tau[j];
+          jr.col(7) = jq * dq_spread[j];
+          cols[nc++] = 6;
+          cols[nc++] = 7;
+        }
+        if (finger >= 0 && k_in_chain >= 1) {
+          const Chain& c = chains[finger];
+          const double* th = pose.theta[finger].data();
+          const Eigen::Vector3d v = c.Direction(pose.gamma[finger]);
+          double phi[3], a_k = 0, acc = 0;
+          for (int l = 0; l < k_in_chain; ++l) {
+            acc += th[l];
+            phi[l] = acc;
+            a_k += c.bones[l] * std::cos(acc);
+          }
+          jr.col(nc) = jq * (c.normal.cross(v) * a_k);
+          cols[nc++] = offset(finger);
+          for (int m = 0; m < k_in_chain; ++m) {
+            Eigen::Vector3d col = Eigen::Vector3d::Zero();
+            for (int l = m; l < k_in_chain; ++l) {
+              col += c.bones[l] * (-std::sin(phi[l]) * v + std::cos(phi[l]) * c.normal);
+            }
+            jr.col(nc) = jq * col;
+            cols[nc++] = offset(finger) + 1 + m;
+          }
+        }
+        const double w = obs_.w[j];
+        for (int a = 0; a < nc; ++a) {
+          g(cols[a]) += w * jr.col(a).dot(res);
+          for (int b = 0; b < nc; ++b) h(cols[a], cols[b]) += w * jr.col(a).dot(jr.col(b));
+        }
+      }
+      // Priors (diagonal).
+      {
+        const double tau0 = previous_ ? previous_->thumb_tau : profile_.thumb_rest_tau;
+        const double spread0 = previous_ ? previous_->thumb_spread : profile_.thumb_rest_spread;
+        h(6, 6) += prior_w_;
+        g(6) += prior_w_ * (pose.thumb_tau - tau0);
+        h(7, 7) += prior_w_;
+        g(7) += prior_w_ * (pose.thumb_spread - spread0);
+        for (int f = 0; f < kNumFingers; ++f) {
+          double center[4];
+          PriorCenter(f, center);
+          const int o = offset(f);
+          h(o, o) += prior_w_;
+          g(o) += prior_w_ * (pose.gamma[f] - center[0]);
+          for (int k = 0; k < NumBones(f); ++k) {
+            h(o + 1 + k, o + 1 + k) += prior_w_;
+            g(o + 1 + k) += prior_w_ * (pose.theta[f][k] - center[k + 1]);
+          }
+        }
+        if (tilt_w_ > 0) {
+          const Eigen::Matrix3d jt = TiltJacobian(pose.hand_rotation, pose.wrist);
+          h.topLeftCorner<3, 3>() += jt.transpose() * jt;
+          g.head<3>() += jt.transpose() * TiltResidual(pose.hand_rotation, pose.wrist);
+        }
+      }
+      bool accepted = false;
+      double max_step = 0;
+      for (int tries = 0; tries < 5 && !accepted; ++tries) {
+        Eigen::Matrix<double, kN, kN> hd = h;
+        for (int k = 0; k < kN; ++k) hd(k, k) += mu * (h(k, k) + 1e-12);
+        const Eigen::Matrix<double, kN, 1> step = -hd.ldlt().solve(g);
+        if (!step.allFinite()) break;
+        HandPose cand = pose;
+        cand.hand_rotation = ExpSO3(step.segment<3>(0)) * pose.hand_rotation;
+        cand.wrist = pose.wrist + step.segment<3>(3);
+        cand.thumb_tau += step(6);
+        cand.thumb_spread += step(7);
+        for (int f = 0; f < kNumFingers; ++f) {
+          cand.gamma[f] += step(offset(f));
+          for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(offset(f) + 1 + k);
+        }
+        ClampToLimits(profile_, &cand);
+        if (cand.wrist.z() <= kMinDepth) {
+          mu *= 10;
+          continue;
+        }
+        const double c2 = TotalCost(cand, nullptr, nullptr);
+        if (c2 <= cost) {
+          max_step = step.cwiseAbs().maxCoeff();
+          pose = cand;
+          cost = c2;
+          mu = std::max(1e-7, mu * 0.3);
+          accepted = true;
+        } else {
+          mu *= 10;
+        }
+      }
+      if (!accepted || max_step < 1e-6) break;
+    }
+    sol->pose = pose;
+    sol->cost = TotalCost(pose, &sol->reproj, &sol->used);
+  }
+
+  HandSolution SolveRest(const PalmSolution& palm) const {
+    HandSolution out;
+    out.pose.hand_rotation = palm.rotation;
+    out.pose.wrist = palm.wrist;
+    out.iterations = palm.iterations;
+    out.reproj = palm.cost;
+    out.used = 5;
+
+    // Thumb: each sphere cut, with its chain, competes.
+    double tau[2], spread[2];
+    bool ambiguous = false;
+    const int m = ThumbCandidates(palm, tau, spread, &ambiguous);
+    double best = std::numeric_limits<double>::infinity();
+    ChainSolution thumb_chain;
+    for (int i = 0; i < m; ++i) {
+      const double t = tau[i], sp = spread[i];
+      const Eigen::Vector3d dir = ThumbDirectionInHand(profile_, t, sp);
+      const Chain c = internal::MakeChain(profile_, palm_, tables_, kThumb, palm.rotation,
+                                          palm.wrist, dir);
+      const ChainSolution cs = SolveChain(c, kThumb);
+      const double cost = ThumbCost(palm, t, sp) + cs.cost;
+      if (cost < best) {
+        best = cost;
+        out.pose.thumb_tau = t;
+        out.pose.thumb_spread = sp;
+        thumb_chain = cs;
+      }
+    }
+    if (ambiguous) out.flags |= kThumbMcpAmbiguous;
+    out.pose.gamma[kThumb] = thumb_chain.gamma;
+    out.pose.theta[kThumb] = thumb_chain.theta;
+    const Eigen::Vector3d thumb_dir =
+        ThumbDirectionInHand(profile_, out.pose.thumb_tau, out.pose.thumb_spread);
+    out.cost = palm.cost + best;
+    out.reproj += ThumbCost(palm, out.pose.thumb_tau, out.pose.thumb_spread, false) +
+                  thumb_chain.reproj;
+    out.used += 1 + (UseJoint(kThumbCmc) ? 1 : 0) + thumb_chain.used;  // CMC: in palm.cost
+    FlagChain(internal::MakeChain(profile_, palm_, tables_, kThumb, palm.rotation, palm.wrist,
+                                  thumb_dir),
+              out.pose, &out.flags);
+
+    for (int f = kIndex; f < kNumFingers; ++f) {
+      const Chain c =
+          internal::MakeChain(profile_, palm_, tables_, f, palm.rotation, palm.wrist, thumb_dir);
+      const ChainSolution cs = SolveChain(c, f);
+      out.pose.gamma[f] = cs.gamma;
+      out.pose.theta[f] = cs.theta;
+      out.cost += cs.cost;
+      out.reproj += cs.reproj;
+      out.used += cs.used;
+      FlagChain(c, out.pose, &out.flags);
+    }
+    return out;
+  }
+
+  void FlagChain(const Chain& c, const HandPose& pose, uint32_t* flags) const {
+    const Eigen::Vector3d plane_normal = c.normal.cross(c.Direction(pose.gamma[c.finger]));
+    const double sin_angle = std::abs(obs_.ray[TipJoint(c.finger)].dot(plane_normal));
+    if (sin_angle < std::sin(options_.ray_plane_angle_deg * std::numbers::pi / 180)) {
+      *flags |= FingerPlaneFlag(c.finger);
+    }
+  }
+
+  void AddPalmFlags(HandSolution& s) const {
+    Eigen::Vector2d lo = obs_.px[kWrist], hi = obs_.px[kWrist];
+    for (int j : kPalmJoints) {
+      lo = lo.cwiseMin(obs_.px[j]);
+      hi = hi.cwiseMax(obs_.px[j]);
+    }
+    if ((hi - lo).maxCoeff() < options_.collapse_px) s.flags |= kPalmCollapsed;
+    const Eigen::Vector3d line =
+        (s.pose.hand_rotation * (palm_.points[4] - palm_.points[1])).normalized();
+    if (std::abs(obs_.ray[kWrist].dot(line)) <
+        std::sin(options_.ray_plane_angle_deg * std::numbers::pi / 180)) {
+      s.flags |= kWristRayInCirclePlane;
+    }
+  }
+
+  const HandProfile& profile_;
+  const PalmShape palm_;
+  const HandTables& tables_;
+  const LiftOptions& options_;
+  const Projector& proj_;
+  const Observations& obs_;
+  const HandPose* previous_;
+  const ImageModel model_;
+  const double prior_w_;
+  Eigen::Vector3d palm_centroid_;
+  double tilt_w_ = 0;  // tilt_prior times the noise estimated for this frame
+};
+
+}  // namespace
+
+absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile,
+                                      const LiftOptions& options) {
+  if (profile == nullptr) return absl::InvalidArgumentError("lifter: profile is null");
+  if (auto s = profile->Validate(); !s.ok()) return s;
+  if (options.max_iterations < 1 || options.max_iterations > 1000) {
+    return absl::InvalidArgumentError("lifter: max_iterations must be in [1, 1000]");
+  }
+  if (!(options.tolerance_px >= 0) || !(options.prior_px >= 0) || !(options.flip_ratio >= 1)) {
+    return absl::InvalidArgumentError("lifter: tolerance_px, prior_px must be >= 0, flip_ratio >= 1");
+  }
+  auto tables = GetHandTables(*profile, options.tables);
+  if (!tables.ok()) return tables.status();
+  return Lifter(std::move(profile), *std::move(tables), options);
+}
+
+absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
+                                        const HandPose* warm_start) const {
+  if (auto s = camera.Validate(); !s.ok()) return s;
+  for (int j : kRequiredJoints) {
+    if (!keypoints.Has(j)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("keypoints: required joint ", j, " (", JointName(j), ") is missing"));
+    }
+  }
+  const bool left = profile_->handedness == Handedness::kLeft;
+  Observations obs;
+  obs.mask = keypoints.present & kAllJointsMask;
+  for (int j = 0; j < kNumJoints; ++j) {
+    if (!obs.Has(j)) {
+      obs.px[j] = Eigen::Vector2d::Zero();
+      obs.ray[j] = Eigen::Vector3d::UnitZ();
+      obs.w[j] = 0;
+      continue;
+    }
+    const Eigen::Vector2d& p = keypoints.px[j];
+    const float conf = keypoints.confidence[j];
+    if (!p.allFinite()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("keypoints: joint ", j, " (", JointName(j), ") has a non-finite coordinate"));
+    }
+    if (!std::isfinite(conf) || conf < 0 || conf > 1) {
+      return absl::InvalidArgumentError(absl::StrCat("keypoints: joint ", j, " (", JointName(j),
+                                                     ") confidence must be in [0, 1], got ", conf));
+    }
+    // A left hand is lifted as the right hand of the mirrored image.
+    obs.px[j] = left ? Eigen::Vector2d(2 * camera.cx - p.x(), p.y()) : p;
+    obs.ray[j] = camera.Ray(obs.px[j]).normalized();
+    obs.w[j] = std::max(1e-3, static_cast<double>(conf));
+  }
+  const Projector proj{camera.fx, camera.fy, camera.cx, camera.cy};
+  FrameSolver solver(*profile_, *tables_, options_, proj, obs, warm_start);
+  HandSolution sol = solver.Solve();
+  if (!std::isfinite(sol.cost)) {
+    return absl::InternalError("lift: no palm pose could be found for these keypoints");
+  }
+  LiftResult r;
+  r.pose = sol.pose;
+  r.joints = ForwardKinematics(*profile_, sol.pose);
+  r.hand_rotation = sol.pose.hand_rotation;
+  r.relative_rotation = RelativeRotation(*profile_, sol.pose);
+  r.wrist = sol.pose.wrist;
+  r.iterations = sol.iterations;
+  r.residual_px = std::sqrt(sol.reproj / std::max(1, sol.used));
+  r.flags = sol.flags;
+  if (r.residual_px > 1.0) {
+    HandPose clamped = sol.pose;
+    if (!WithinLimits(*profile_, sol.pose, 0) || ClampToLimits(*profile_, &clamped)) {
+      r.flags |= kHitLimits;
+    }
+    const ModelLimits& l = profile_->limits;
+    for (int f = 0; f < kNumFingers; ++f) {
+      if (sol.pose.gamma[f] <= l.gamma_min + 1e-9 || sol.pose.gamma[f] >= l.gamma_max - 1e-9) {
+        r.flags |= kHitLimits;
+      }
+      for (int k = 0; k < NumBones(f); ++k) {
+        if (sol.pose.theta[f][k] >= l.theta_max[f][k] - 1e-9) r.flags |= kHitLimits;
+      }
+    }
+  }
+  if (left) {
+    MirrorJoints(&r.joints);
+    r.hand_rotation = MirrorRotation(r.hand_rotation);
+    r.relative_rotation = MirrorRotation(r.relative_rotation);
+    r.wrist = MirrorX(r.wrist);
+  }
+  return r;
+}
+
+absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
+                                                const CameraIntrinsics& camera) {
+  auto r = lifter_.Lift(keypoints, camera, previous_ ? &*previous_ : nullptr);
+  if (r.ok()) {
+    previous_ = r->pose;
+  } else {
+    previous_.reset();
+  }
+  return r;
+}
+
+}  // namespace handlift
