@@ -439,7 +439,7 @@ HandProfile RandomProfile(uint64_t seed, double proportion_variation, double sca
   // Redraw rather than clamp a draw that breaks a constraint (clamping would
   // pile values up at the bounds); the lambda/rho margins keep the MCPs apart.
   for (int tries = 0; tries < 100; ++tries) {
-    const HandProfile p = DrawProfile(rng, proportion_variation, scale, handedness);
+    HandProfile p = DrawProfile(rng, proportion_variation, scale, handedness);
     if (p.lambda < 0.97 && p.rho > 0.03 && p.lambda - p.rho > 0.05 && p.Validate().ok()) {
       return p;
     }
@@ -509,7 +509,7 @@ absl::StatusOr<SynthSequence> MakeSequence(const SynthOptions& options) {
                      "image_margin_px) or the ambiguity thresholds are too strict"));
   }
 
-  const size_t frames = static_cast<size_t>(options.frames);
+  const auto frames = static_cast<size_t>(options.frames);
   seq.poses.reserve(frames);
   seq.joints.reserve(frames);
   seq.poses.push_back(cur_pose);
