@@ -1,1 +1,33 @@
-# Filled in by its issue.
+# Benchmarks and load tools. Measured figures and the commands that print
+# them: docs/performance.md. Not part of the pass/fail suite (except short
+# smoke runs registered from tests/).
+find_package(benchmark REQUIRED)
+
+# --- One frame's lift, cold and warm (issue 2) ---
+add_executable(lift_bench lift_bench.cc)
+target_link_libraries(lift_bench PRIVATE handlift_core benchmark::benchmark handlift_warnings)
+
+# Fast Lifting vs the Ceres reference lifter on a dataset with ground truth.
+add_executable(lift_vs_ceres lift_vs_ceres.cc)
+target_link_libraries(lift_vs_ceres PRIVATE handlift_ceres handlift_core handlift_io
+                      absl::str_format absl::strings handlift_warnings)
+target_compile_definitions(lift_vs_ceres PRIVATE HANDLIFT_SHARED_DIR="${HANDLIFT_SHARED_DIR}")
+
+# handlift-loadgen: sessions of synthetic users against a running server.
+# handlift_loadgen_lib holds everything but main() for tests/bench.
+if(HANDLIFT_BUILD_SERVICE)
+  find_package(nlohmann_json 3 REQUIRED)
+  add_library(handlift_loadgen_lib STATIC
+    loadgen/histogram.cc
+    loadgen/loadgen.cc
+    loadgen/proc_stats.cc
+    loadgen/report.cc)
+  target_include_directories(handlift_loadgen_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(handlift_loadgen_lib
+    PUBLIC handlift_proto handlift_core gRPC::grpc++ absl::status absl::statusor
+    PRIVATE nlohmann_json::nlohmann_json absl::strings absl::str_format absl::synchronization
+            absl::time handlift_warnings)
+  add_executable(handlift-loadgen loadgen/main.cc)
+  target_link_libraries(handlift-loadgen PRIVATE handlift_loadgen_lib absl::strings handlift_warnings)
+  install(TARGETS handlift-loadgen RUNTIME DESTINATION bin)
+endif()

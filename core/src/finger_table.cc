@@ -124,11 +124,21 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   t.cells_.resize(cells);
   for (size_t c = 0; c < cells; ++c) {
     const std::array<double, 3>& th = seed[c] >= 0 ? best[seed[c]] : best[0];
+    std::array<double, 3> stored{0, 0, 0};
     for (int k = 0; k < 3; ++k) {
       double q = 0;
       if (k < num_bones && t.qscale_[k] > 0) q = std::round((th[k] - t.qmin_[k]) / t.qscale_[k]);
-      t.cells_[c][k] = static_cast<uint16_t>(std::clamp(q, 0.0, 65535.0));
+      t.cells_[c].theta[k] = static_cast<uint16_t>(std::clamp(q, 0.0, 65535.0));
+      if (k < num_bones) stored[k] = t.qmin_[k] + t.qscale_[k] * t.cells_[c].theta[k];
     }
+    double phi = 0, a = 0, b = 0;
+    for (int k = 0; k < num_bones; ++k) {
+      phi += stored[k];
+      a += bones[k] * std::cos(phi);
+      b += bones[k] * std::sin(phi);
+    }
+    t.cells_[c].tip = {static_cast<int16_t>(std::lround(std::clamp(a / t.length_, -1.0, 1.0) * 32767)),
+                       static_cast<int16_t>(std::lround(std::clamp(b / t.length_, -1.0, 1.0) * 32767))};
   }
   return t;
 }
@@ -138,8 +148,19 @@ void FingerTable::Lookup(double a, double b, double* theta, bool* reachable) con
   const int ia = std::clamp(static_cast<int>(std::floor((a + length_) * inv_cell)), 0, n_ - 1);
   const int ib = std::clamp(static_cast<int>(std::floor((b + length_) * inv_cell)), 0, n_ - 1);
   const size_t c = static_cast<size_t>(ia) * n_ + ib;
-  for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cells_[c][k];
+  for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cells_[c].theta[k];
   if (reachable != nullptr) *reachable = reached_[c] != 0;
+}
+
+void FingerTable::LookupWithTip(double a, double b, double* theta, double* tip_a,
+                                double* tip_b) const {
+  const double inv_cell = n_ / (2.0 * length_);
+  const int ia = std::clamp(static_cast<int>(std::floor((a + length_) * inv_cell)), 0, n_ - 1);
+  const int ib = std::clamp(static_cast<int>(std::floor((b + length_) * inv_cell)), 0, n_ - 1);
+  const Cell& cell = cells_[static_cast<size_t>(ia) * n_ + ib];
+  for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cell.theta[k];
+  *tip_a = cell.tip[0] * (length_ / 32767.0);
+  *tip_b = cell.tip[1] * (length_ / 32767.0);
 }
 
 double FingerTable::reachable_fraction() const {

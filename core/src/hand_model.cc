@@ -36,13 +36,24 @@ PalmShape PalmShape::FromProfile(const HandProfile& p) {
   // Radial side: for the paper's apex (cmc = 0) this is (cos, -sin, 0) of
   // half the palm angle, the in-plane perpendicular of u_I.
   s.radial_root = s.u_root.cross(s.normal_root);
+  for (int f = kIndex; f < kNumFingers; ++f) {
+    s.finger_rest[f] = Rotate(e3, p.rest_direction[f], s.points[f].normalized());
+  }
+  s.finger_rest[kThumb] = Eigen::Vector3d::Zero();
+  s.thumb_rest_cos = std::cos(p.rest_direction[kThumb]);
+  s.thumb_rest_sin = std::sin(p.rest_direction[kThumb]);
+  s.tilt_cos = std::cos(p.limits.thumb_plane_tilt);
+  s.tilt_sin = std::sin(p.limits.thumb_plane_tilt);
   return s;
 }
 
-Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, double spread) {
-  const PalmShape palm = PalmShape::FromProfile(profile);
+Eigen::Vector3d ThumbDirection(const PalmShape& palm, double tau, double spread) {
   return std::cos(spread) * palm.u_root +
          std::sin(spread) * (std::cos(tau) * palm.radial_root + std::sin(tau) * palm.normal_root);
+}
+
+Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, double spread) {
+  return ThumbDirection(PalmShape::FromProfile(profile), tau, spread);
 }
 
 void ThumbAnglesFromDirection(const HandProfile& profile, const Eigen::Vector3d& dir,
@@ -68,24 +79,21 @@ Eigen::Matrix3d RelativeRotation(const HandProfile& profile, const HandPose& pos
          r(profile.thumb_rest_tau, profile.thumb_rest_spread).transpose();
 }
 
-void FingerRestFrameInHand(const HandProfile& profile, const PalmShape& palm, int f,
+void FingerRestFrameInHand(const HandProfile&, const PalmShape& palm, int f,
                            const Eigen::Vector3d& thumb_dir, Eigen::Vector3d* rest_direction,
                            Eigen::Vector3d* normal) {
   if (f == kThumb) {
     // T_T's palm-side normal, then v_T tilted from it toward the index side
     // by constraint (v). The thumb edge is perpendicular to both, so it is
-    // the rest direction as it stands.
+    // the rest direction as it stands (turned by the profile's rest angle).
     const Eigen::Vector3d n_t = thumb_dir.cross(palm.u_root).normalized();
     const Eigen::Vector3d toward_index = n_t.cross(thumb_dir);
-    const double tilt = profile.limits.thumb_plane_tilt;
-    *normal = std::cos(tilt) * n_t + std::sin(tilt) * toward_index;
-    *rest_direction = Rotate(*normal, profile.rest_direction[kThumb], thumb_dir);
+    *normal = palm.tilt_cos * n_t + palm.tilt_sin * toward_index;
+    *rest_direction = palm.thumb_rest_cos * thumb_dir + palm.thumb_rest_sin * normal->cross(thumb_dir);
     return;
   }
-  const Eigen::Vector3d e3(0, 0, 1);
-  const Eigen::Vector3d radial = palm.points[f].normalized();
-  *normal = e3;
-  *rest_direction = Rotate(e3, profile.rest_direction[f], radial);
+  *normal = Eigen::Vector3d::UnitZ();
+  *rest_direction = palm.finger_rest[f];
 }
 
 void PlanarChain(const FingerFrame& frame, const double* bone_length, const double* theta, int n,
@@ -100,15 +108,17 @@ void PlanarChain(const FingerFrame& frame, const double* bone_length, const doub
 }
 
 Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose) {
-  const PalmShape palm = PalmShape::FromProfile(profile);
+  return ForwardKinematics(profile, PalmShape::FromProfile(profile), pose);
+}
+
+Joints3 ForwardKinematics(const HandProfile& profile, const PalmShape& palm, const HandPose& pose) {
   Joints3 h;  // hand frame first
   h[kWrist] = palm.points[0];
   h[kIndexMcp] = palm.points[1];
   h[kMiddleMcp] = palm.points[2];
   h[kRingMcp] = palm.points[3];
   h[kPinkyMcp] = palm.points[4];
-  const Eigen::Vector3d thumb_dir =
-      ThumbDirectionInHand(profile, pose.thumb_tau, pose.thumb_spread);
+  const Eigen::Vector3d thumb_dir = ThumbDirection(palm, pose.thumb_tau, pose.thumb_spread);
   h[kThumbCmc] = palm.cmc;
   h[kThumbMcp] = palm.cmc + profile.kappa_thumb * thumb_dir;
   for (int f = 0; f < kNumFingers; ++f) {
@@ -116,7 +126,7 @@ Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose) {
     Eigen::Vector3d rest;
     FingerRestFrameInHand(profile, palm, f, thumb_dir, &rest, &frame.normal);
     frame.base = h[BaseJoint(f)];
-    frame.direction = Rotate(frame.normal, pose.gamma[f], rest);
+    frame.direction = std::cos(pose.gamma[f]) * rest + std::sin(pose.gamma[f]) * frame.normal.cross(rest);
     Eigen::Vector3d chain[3];
     PlanarChain(frame, profile.bone_length[f].data(), pose.theta[f].data(), NumBones(f), chain);
     for (int k = 0; k < NumBones(f); ++k) h[ChainJoint(f, k + 1)] = chain[k];

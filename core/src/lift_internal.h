@@ -122,7 +122,7 @@ void RefineChain(const Chain& c, const Model& model, double prior_w, const doubl
   };
   double cost = total(*gamma, theta);
   double mu = 1e-3;
-  for (int it = 0; it < 6; ++it) {
+  for (int it = 0; it < 4; ++it) {
     Eigen::Matrix4d h = Eigen::Matrix4d::Zero();
     Eigen::Vector4d g = Eigen::Vector4d::Zero();
     const Eigen::Vector3d v = c.Direction(*gamma);

@@ -180,7 +180,6 @@ class FrameSolver {
     double runner_up_reproj = std::numeric_limits<double>::infinity();
     for (const PalmSolution& palm : candidates) {
       HandSolution s = SolveRest(palm);
-      RefineJointly(&s);
       double total = s.cost;
       if (previous_ != nullptr) {
         const double d = internal::RotationDistance(previous_->hand_rotation, palm.rotation);
@@ -194,6 +193,10 @@ class FrameSolver {
         runner_up_reproj = std::min(runner_up_reproj, s.cost);
       }
     }
+    // Only the chosen decomposition is refined jointly: the candidates
+    // differ by whole mirror flips, which the decomposed costs already tell
+    // apart, and the joint step is the expensive one.
+    if (std::isfinite(best.cost)) RefineJointly(&best);
     if (std::isfinite(runner_up_reproj) &&
         runner_up_reproj < options_.flip_ratio * best.cost + best.used * 0.25) {
       best.flags |= kPalmFlipAmbiguous;
@@ -207,6 +210,7 @@ class FrameSolver {
 
  private:
   static constexpr double kTemporalPxPerRad = 5.0;
+  static constexpr int kJointIterations = 4;
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
 
   // Scaled-orthographic pose of the planar palm: the two mirror solutions
@@ -369,7 +373,7 @@ class FrameSolver {
   // Thumb MCP: cost of a thumb direction (hand frame).
   double ThumbCost(const PalmSolution& palm, double tau, double spread,
                    bool with_prior = true) const {
-    const Eigen::Vector3d dir = ThumbDirectionInHand(profile_, tau, spread);
+    const Eigen::Vector3d dir = ThumbDirection(palm_, tau, spread);
     const Eigen::Vector3d x1 =
         palm.rotation * (palm_.cmc + profile_.kappa_thumb * dir) + palm.wrist;
     const double cost = obs_.w[kThumbMcp] * proj_.Residual(x1, obs_.px[kThumbMcp]).squaredNorm();
@@ -446,16 +450,46 @@ class FrameSolver {
       step = (s0 + h - lo) / (kSamples - 1);
       count = kSamples;
     }
+    // Only the tip is scored when the intermediate joints are not observed:
+    // the table's stored tip then saves the chain's trigonometry.
+    bool tip_only = true;
+    for (int k = 1; k < c.num_bones; ++k) tip_only &= !UseJoint(ChainJoint(c.finger, k));
+    const Eigen::Vector3d side = c.normal.cross(c.rest);
     double best = std::numeric_limits<double>::infinity();
     for (int i = 0; i < count; ++i) {
       const Eigen::Vector3d q = (lo + i * step) * d;
-      double psi, a, b;
-      c.Decompose(q, &psi, &a, &b);
-      const double g = std::clamp(psi, c.gamma_min, c.gamma_max);
-      if (g != psi) a = (q - c.base).dot(c.Direction(g));
-      double th[3];
-      c.Lookup(a, b, th);
-      const double cost = internal::ChainReproj(c, model_, g, th, nullptr) + internal::ChainPrior(c, prior_w_, g, th, center);
+      const Eigen::Vector3d e = q - c.base;
+      const double b = e.dot(c.normal);
+      const double x = e.dot(c.rest), y = e.dot(side);
+      // Plane angle psi (folded into [-pi/2, pi/2] with a signed a) and the
+      // in-plane direction v, without trigonometry unless psi is clamped.
+      double r = std::hypot(x, y);
+      double cx = r > 0 ? x / r : 1.0, sy = r > 0 ? y / r : 0.0;
+      if (cx < 0) {
+        cx = -cx;
+        sy = -sy;
+        r = -r;
+      }
+      double g = std::atan2(sy, cx);
+      double a = r;
+      if (g < c.gamma_min || g > c.gamma_max) {
+        g = std::clamp(g, c.gamma_min, c.gamma_max);
+        cx = std::cos(g);
+        sy = std::sin(g);
+        a = x * cx + y * sy;
+      }
+      double th[3], ta, tb;
+      double cost;
+      if (tip_only) {
+        c.table->LookupWithTip(a / c.length, b / c.length, th, &ta, &tb);
+        const Eigen::Vector3d v = cx * c.rest + sy * side;
+        const Eigen::Vector3d tip3 = c.base + c.length * (ta * v + tb * c.normal);
+        cost = obs_.w[tip] * proj_.Residual(tip3, obs_.px[tip]).squaredNorm();
+      } else {
+        c.Lookup(a, b, th);
+        cost = internal::ChainReproj(c, model_, g, th, nullptr);
+      }
+      cost += internal::ChainPrior(c, prior_w_, g, th, center);
       if (cost < best) {
         best = cost;
         *gamma = g;
@@ -492,7 +526,7 @@ class FrameSolver {
 
   // Everything the data and priors say about a whole pose.
   double TotalCost(const HandPose& pose, double* reproj_out, int* used_out) const {
-    const Joints3 j = ForwardKinematics(profile_, pose);
+    const Joints3 j = ForwardKinematics(profile_, palm_, pose);
     double reproj = 0;
     int used = 0;
     for (int i = 0; i < kNumJoints; ++i) {
@@ -537,27 +571,27 @@ class FrameSolver {
     HandPose pose = sol->pose;
     double cost = TotalCost(pose, nullptr, nullptr);
     double mu = 1e-3;
-    for (int it = 0; it < options_.max_iterations; ++it) {
+    for (int it = 0; it < kJointIterations; ++it) {
       Eigen::Matrix<double, kN, kN> h = Eigen::Matrix<double, kN, kN>::Zero();
       Eigen::Matrix<double, kN, 1> g = Eigen::Matrix<double, kN, 1>::Zero();
-      const Joints3 q = ForwardKinematics(profile_, pose);
+      const Joints3 q = ForwardKinematics(profile_, palm_, pose);
       // Thumb angles move x1 and the thumb chain: numeric derivatives.
       Joints3 dq_tau, dq_spread;
       {
         const double e = 1e-6;
         HandPose a = pose;
         a.thumb_tau += e;
-        dq_tau = ForwardKinematics(profile_, a);
+        dq_tau = ForwardKinematics(profile_, palm_, a);
         a = pose;
         a.thumb_spread += e;
-        dq_spread = ForwardKinematics(profile_, a);
+        dq_spread = ForwardKinematics(profile_, palm_, a);
         for (int j = kThumbMcp; j <= kThumbTip; ++j) {
           dq_tau[j] = (dq_tau[j] - q[j]) / e;
           dq_spread[j] = (dq_spread[j] - q[j]) / e;
         }
       }
       const Eigen::Vector3d thumb_dir =
-          ThumbDirectionInHand(profile_, pose.thumb_tau, pose.thumb_spread);
+          ThumbDirection(palm_, pose.thumb_tau, pose.thumb_spread);
       Chain chains[kNumFingers];
       for (int f = 0; f < kNumFingers; ++f) {
         chains[f] = internal::MakeChain(profile_, palm_, tables_, f, pose.hand_rotation, pose.wrist,
@@ -639,7 +673,7 @@ class FrameSolver {
       }
       bool accepted = false;
       double max_step = 0;
-      for (int tries = 0; tries < 5 && !accepted; ++tries) {
+      for (int tries = 0; tries < 3 && !accepted; ++tries) {
         Eigen::Matrix<double, kN, kN> hd = h;
         for (int k = 0; k < kN; ++k) hd(k, k) += mu * (h(k, k) + 1e-12);
         const Eigen::Matrix<double, kN, 1> step = -hd.ldlt().solve(g);
@@ -691,7 +725,7 @@ class FrameSolver {
     ChainSolution thumb_chain;
     for (int i = 0; i < m; ++i) {
       const double t = tau[i], sp = spread[i];
-      const Eigen::Vector3d dir = ThumbDirectionInHand(profile_, t, sp);
+      const Eigen::Vector3d dir = ThumbDirection(palm_, t, sp);
       const Chain c = internal::MakeChain(profile_, palm_, tables_, kThumb, palm.rotation,
                                           palm.wrist, dir);
       const ChainSolution cs = SolveChain(c, kThumb);
@@ -707,7 +741,7 @@ class FrameSolver {
     out.pose.gamma[kThumb] = thumb_chain.gamma;
     out.pose.theta[kThumb] = thumb_chain.theta;
     const Eigen::Vector3d thumb_dir =
-        ThumbDirectionInHand(profile_, out.pose.thumb_tau, out.pose.thumb_spread);
+        ThumbDirection(palm_, out.pose.thumb_tau, out.pose.thumb_spread);
     out.cost = palm.cost + best;
     out.reproj += ThumbCost(palm, out.pose.thumb_tau, out.pose.thumb_spread, false) +
                   thumb_chain.reproj;

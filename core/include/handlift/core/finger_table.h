@@ -47,6 +47,10 @@ class FingerTable {
   // Writes num_bones() angles to theta. Also reports whether the cell is
   // reachable by a compliant pose.
   void Lookup(double a, double b, double* theta, bool* reachable = nullptr) const;
+  // The same, also giving the plane coordinates of the stored pose's tip
+  // (in the bone-length unit), so callers scoring many candidate tips need
+  // no trigonometry.
+  void LookupWithTip(double a, double b, double* theta, double* tip_a, double* tip_b) const;
 
   int num_bones() const { return num_bones_; }
   int cells_per_side() const { return n_; }
@@ -62,8 +66,13 @@ class FingerTable {
   int n_ = 0;
   double length_ = 1;
   std::array<double, 3> bones_{};
-  // Per cell: angles quantised to uint16 over [theta_min, theta_max].
-  std::vector<std::array<uint16_t, 3>> cells_;
+  // Per cell: angles quantised to uint16 over [theta_min, theta_max], and
+  // the stored pose's tip quantised to int16 over [-length, length].
+  struct Cell {
+    std::array<uint16_t, 3> theta;
+    std::array<int16_t, 2> tip;
+  };
+  std::vector<Cell> cells_;
   std::vector<uint8_t> reached_;
   std::array<double, 3> qmin_{}, qscale_{};
 };

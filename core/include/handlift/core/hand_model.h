@@ -57,6 +57,10 @@ struct PalmShape {
   // sin(tau) normal_root), with normal_root the part of v_P normal to
   // u_root and radial_root = normal_root x u_root's radial-side partner.
   Eigen::Vector3d cmc, u_root, normal_root, radial_root;
+  // Rest directions of fingers 1-4 in T_P (hand frame), and the cos/sin of
+  // the thumb's rest angle and plane tilt: what every pose shares.
+  std::array<Eigen::Vector3d, kNumFingers> finger_rest;
+  double thumb_rest_cos = 1, thumb_rest_sin = 0, tilt_cos = 1, tilt_sin = 0;
   static PalmShape FromProfile(const HandProfile& p);
 };
 
@@ -64,6 +68,11 @@ struct PalmShape {
 // result for a left hand). Does not clamp: a pose outside the limits gives
 // the points the equations give.
 Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose);
+// The same with the profile's PalmShape precomputed (the hot path).
+Joints3 ForwardKinematics(const HandProfile& profile, const PalmShape& palm,
+                          const HandPose& pose);
+// Unit thumb edge direction in the hand frame from a precomputed palm.
+Eigen::Vector3d ThumbDirection(const PalmShape& palm, double tau, double spread);
 
 // Unit thumb edge direction u = R_hand R_rel u_T in the hand frame.
 Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau,

@@ -1,0 +1,111 @@
+// One frame's lift, single thread: cold (no previous frame) and warm
+// (sequence mode, warm-started from the previous frame), 11 and 21 joints.
+// Frames come from a synthetic egocentric sequence with its true profile.
+//
+//   build/bench/lift_bench --benchmark_min_time=2
+#include <benchmark/benchmark.h>
+
+#include <cstdio>
+#include <memory>
+#include <random>
+#include <vector>
+
+#include "handlift/core/lifter.h"
+#include "handlift/core/synth.h"
+
+namespace handlift {
+namespace {
+
+struct Fixture {
+  std::shared_ptr<const HandProfile> profile;
+  CameraIntrinsics camera;
+  std::vector<Keypoints2D> frames11, frames21;
+};
+
+const Fixture& GetFixture() {
+  static const Fixture* fixture = [] {
+    auto* f = new Fixture;
+    SynthOptions o;
+    o.seed = 7;
+    o.frames = 600;
+    auto seq = MakeSequence(o);
+    if (!seq.ok()) {
+      std::fprintf(stderr, "synth failed: %s\n", std::string(seq.status().message()).c_str());
+      std::abort();
+    }
+    f->profile = std::make_shared<const HandProfile>(seq->profile);
+    f->camera = seq->camera;
+    std::mt19937 rng(1);
+    std::normal_distribution<double> noise(0, 2.0);  // a good 2D detector
+    for (const Joints3& j : seq->joints) {
+      Keypoints2D k11, k21;
+      for (int i = 0; i < kNumJoints; ++i) {
+        const Eigen::Vector2d px = f->camera.Project(j[i]) + Eigen::Vector2d(noise(rng), noise(rng));
+        k21.Set(i, px);
+        if ((RequiredJointsMask() >> i) & 1u) k11.Set(i, px);
+      }
+      f->frames11.push_back(k11);
+      f->frames21.push_back(k21);
+    }
+    return f;
+  }();
+  return *fixture;
+}
+
+void BM_LiftCold(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const auto& frames = state.range(0) == 11 ? f.frames11 : f.frames21;
+  auto lifter = Lifter::Create(f.profile);
+  if (!lifter.ok()) {
+    state.SkipWithError("lifter");
+    return;
+  }
+  size_t i = 0;
+  for (auto _ : state) {
+    auto r = lifter->Lift(frames[i], f.camera);
+    benchmark::DoNotOptimize(r);
+    i = (i + 1) % frames.size();
+  }
+  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_LiftCold)->Arg(11)->Arg(21);
+
+void BM_LiftWarm(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const auto& frames = state.range(0) == 11 ? f.frames11 : f.frames21;
+  auto lifter = Lifter::Create(f.profile);
+  if (!lifter.ok()) {
+    state.SkipWithError("lifter");
+    return;
+  }
+  SequenceLifter seq(*lifter);
+  size_t i = 0;
+  for (auto _ : state) {
+    auto r = seq.Lift(frames[i], f.camera);
+    benchmark::DoNotOptimize(r);
+    if (++i == frames.size()) {
+      i = 0;
+      seq.Reset();  // the sequence does not loop smoothly
+    }
+  }
+  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_LiftWarm)->Arg(11)->Arg(21);
+
+void BM_BuildTables(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  int fresh = 0;
+  for (auto _ : state) {
+    HandProfile p = *f.profile;
+    // A new ratio each time defeats the cache: this is a fresh user's cost.
+    p.bone_length[1][0] *= 1.0 + 1e-4 * static_cast<double>(++fresh);
+    auto t = GetHandTables(p);
+    benchmark::DoNotOptimize(t);
+  }
+}
+BENCHMARK(BM_BuildTables)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace handlift
+
+BENCHMARK_MAIN();
