@@ -37,6 +37,7 @@ set(HANDLIFT_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "Path to the 
 
 add_subdirectory(core)
 add_subdirectory(io)
+add_subdirectory(tools/ceres)  # handlift_ceres, the reference lifter (before its users)
 add_subdirectory(tools)
 if(HANDLIFT_BUILD_SERVICE)
   add_subdirectory(proto)

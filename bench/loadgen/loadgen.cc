@@ -1,0 +1,672 @@
+#include "loadgen/loadgen.h"
+
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <limits>
+#include <memory>
+#include <random>
+#include <thread>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "handlift/core/synth.h"
+#include "handlift/v1/handlift.grpc.pb.h"
+#include "loadgen/proc_stats.h"
+
+namespace handlift::loadgen {
+namespace {
+
+namespace v1 = ::handlift::v1;
+using Clock = std::chrono::steady_clock;
+constexpr int64_t kNever = std::numeric_limits<int64_t>::max();
+
+int64_t NowNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch())
+      .count();
+}
+
+// gRPC deadlines are system_clock time points.
+std::chrono::system_clock::time_point DeadlineIn(double seconds) {
+  return std::chrono::system_clock::now() +
+         std::chrono::microseconds(static_cast<int64_t>(seconds * 1e6));
+}
+
+const char* CodeName(int code) {
+  static constexpr const char* kNames[] = {
+      "OK",        "CANCELLED",         "UNKNOWN",        "INVALID_ARGUMENT",
+      "DEADLINE_EXCEEDED", "NOT_FOUND", "ALREADY_EXISTS", "PERMISSION_DENIED",
+      "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED", "OUT_OF_RANGE",
+      "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
+  return code >= 0 && code <= 16 ? kNames[code] : "CODE_OUT_OF_RANGE";
+}
+
+// One synthetic user's stream: its camera and hand, and the keypoints of
+// every frame as wire messages (seq and capture time filled in at send).
+struct UserInput {
+  v1::CameraIntrinsics camera;
+  v1::Handedness hand = v1::HANDEDNESS_RIGHT;
+  std::vector<v1::FrameIn> frames;
+};
+
+absl::StatusOr<UserInput> MakeUser(const LoadgenOptions& o, int index) {
+  SynthOptions so;
+  so.seed = o.seed + static_cast<uint64_t>(index);
+  so.frames = o.sequence_frames;
+  so.fps = o.mode == Mode::kOpenLoop ? o.rate_hz : 60;
+  so.handedness = o.hands == HandMix::kLeft    ? Handedness::kLeft
+                  : o.hands == HandMix::kRight ? Handedness::kRight
+                  : (index % 2 == 0)           ? Handedness::kRight
+                                               : Handedness::kLeft;
+  // Mostly head-mounted cameras, every third user seen from the front.
+  so.camera = index % 3 == 2 ? SynthCamera::kFrontal : SynthCamera::kEgocentric;
+  absl::StatusOr<SynthSequence> seq = MakeSequence(so);
+  if (!seq.ok()) {
+    return absl::Status(seq.status().code(),
+                        absl::StrCat("synthetic user ", index, ": ", seq.status().message()));
+  }
+  UserInput u;
+  const CameraIntrinsics& c = seq->camera;
+  u.camera.set_fx(c.fx);
+  u.camera.set_fy(c.fy);
+  u.camera.set_cx(c.cx);
+  u.camera.set_cy(c.cy);
+  u.camera.set_width(static_cast<uint32_t>(c.width));
+  u.camera.set_height(static_cast<uint32_t>(c.height));
+  u.hand = so.handedness == Handedness::kLeft ? v1::HANDEDNESS_LEFT : v1::HANDEDNESS_RIGHT;
+  std::mt19937_64 rng(so.seed * 0x2545f4914f6cdd1dull + 7);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  const JointMask mask = o.all_joints ? kAllJointsMask : RequiredJointsMask();
+  for (const Joints3& joints : seq->joints) {
+    v1::FrameIn f;
+    for (int j = 0; j < kNumJoints; ++j) {
+      if (((mask >> j) & 1u) == 0) continue;
+      Eigen::Vector2d px = c.Project(joints[j]);
+      if (o.noise_px > 0) px += o.noise_px * Eigen::Vector2d(noise(rng), noise(rng));
+      v1::Keypoint* k = f.add_keypoints();
+      k->set_joint(static_cast<uint32_t>(j));
+      k->set_u_px(px.x());
+      k->set_v_px(px.y());
+    }
+    u.frames.push_back(std::move(f));
+  }
+  return u;
+}
+
+// What every session reports into; guarded by `mu`.
+struct RunState {
+  explicit RunState(const LoadgenOptions& o) : options(o) {}
+  const LoadgenOptions& options;
+  // Frames scheduled in [measure_start, measure_end) are measured.
+  std::atomic<int64_t> measure_start_ns{kNever};
+  std::atomic<int64_t> measure_end_ns{kNever};
+  std::atomic<bool> stop_sending{false};
+  std::atomic<int> calibrations_open{0};  // sessions still CALIBRATING
+
+  absl::Mutex mu;
+  Histogram rtt ABSL_GUARDED_BY(mu);
+  Histogram rtt_scheduled ABSL_GUARDED_BY(mu);
+  Histogram warmup_rtt ABSL_GUARDED_BY(mu);
+  Histogram send_lag ABSL_GUARDED_BY(mu);
+  Histogram server_time ABSL_GUARDED_BY(mu);
+  std::map<std::string, int64_t> errors ABSL_GUARDED_BY(mu);
+  int64_t window_sent ABSL_GUARDED_BY(mu) = 0;
+  int64_t window_ok ABSL_GUARDED_BY(mu) = 0;
+  uint32_t max_lift_time_us ABSL_GUARDED_BY(mu) = 0;
+
+  bool Measured(int64_t sched_ns) const {
+    return sched_ns >= measure_start_ns.load(std::memory_order_relaxed) &&
+           sched_ns < measure_end_ns.load(std::memory_order_relaxed);
+  }
+  void Error(const std::string& key) {
+    absl::MutexLock lock(&mu);
+    ++errors[key];
+  }
+};
+
+// One session's Stream RPC on the callback API. Writes are serialised (one
+// outstanding StartWrite at a time, as the API requires) through a queue of
+// unsent frames; replies are matched to sent frames by seq, which the server
+// answers in increasing order, skipping frames it dropped.
+class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
+ public:
+  SessionStream(RunState* run, const UserInput* input, v1::HandLift::Stub* stub,
+                const v1::OpenSessionResponse& open)
+      : run_(run), input_(input), calibrating_(open.calibration_state() ==
+                                               v1::CALIBRATION_STATE_CALIBRATING) {
+    ctx_.AddMetadata("handlift-session-id", open.session_id());
+    ctx_.AddMetadata("handlift-resume-token", open.resume_token());
+    if (calibrating_) run_->calibrations_open.fetch_add(1);
+    stub->async()->Stream(&ctx_, this);
+  }
+
+  // The hold keeps OnDone from running while the scheduler thread may still
+  // start writes; Finish() releases it.
+  void Start() {
+    AddHold();
+    StartRead(&read_msg_);
+    StartCall();
+  }
+
+  // Queues the next frame of the user's sequence, scheduled at sched_ns.
+  void Schedule(int64_t sched_ns) {
+    if (run_->stop_sending.load(std::memory_order_relaxed)) return;
+    {
+      absl::MutexLock lock(&mu_);
+      if (finishing_ || done_) return;
+      QueueLocked(sched_ns);
+    }
+    MaybeWrite();
+  }
+
+  // Closed loop: fills the window.
+  void Prime() {
+    const int64_t now = NowNs();
+    for (int i = 0; i < run_->options.window; ++i) Schedule(now);
+  }
+
+  // Frames sent or queued but not answered.
+  int Outstanding() {
+    absl::MutexLock lock(&mu_);
+    return static_cast<int>(unsent_.size() + inflight_.size());
+  }
+
+  // After the run: drops unsent frames, half-closes when the last write is
+  // done. The server then answers what it holds and ends the stream.
+  void Finish() {
+    bool now = false;
+    {
+      absl::MutexLock lock(&mu_);
+      if (finishing_) return;
+      finishing_ = true;
+      unanswered_at_end_ += static_cast<int64_t>(unsent_.size());
+      unsent_.clear();
+      if (!writing_ && !write_failed_) {
+        writing_ = true;  // nothing may be written after WritesDone
+        now = true;
+      }
+    }
+    if (now) StartWritesDone();
+    RemoveHold();
+  }
+
+  bool WaitDone(absl::Duration timeout) {
+    absl::MutexLock lock(&mu_);
+    return mu_.AwaitWithTimeout(absl::Condition(&done_), timeout);
+  }
+  void Cancel() {
+    {
+      absl::MutexLock lock(&mu_);
+      cancelled_ = true;
+    }
+    ctx_.TryCancel();
+  }
+
+  void OnWriteDone(bool ok) override {
+    bool writes_done = false;
+    {
+      absl::MutexLock lock(&mu_);
+      writing_ = false;
+      if (!ok) {
+        // The stream is broken; OnDone reports why.
+        write_failed_ = true;
+        unsent_.clear();
+        return;
+      }
+      if (finishing_ && unsent_.empty() && !write_failed_) {
+        writing_ = true;
+        writes_done = true;
+      }
+    }
+    if (writes_done) {
+      StartWritesDone();
+    } else {
+      MaybeWrite();
+    }
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) return;  // stream over; OnDone follows
+    const int64_t recv_ns = NowNs();
+    const v1::PoseOut& r = read_msg_;
+    const uint64_t seq = r.seq();
+    int64_t sched_ns = -1, sent_ns = -1;
+    bool calibrated_now = false, calibration_failed_now = false;
+    int refill = 0;
+    {
+      absl::MutexLock lock(&mu_);
+      ++answered_;
+      while (!inflight_.empty() && inflight_.front().seq < seq) {
+        ++skipped_;
+        inflight_.pop_front();
+      }
+      if (!inflight_.empty() && inflight_.front().seq == seq) {
+        sched_ns = inflight_.front().sched_ns;
+        sent_ns = inflight_.front().sent_ns;
+        inflight_.pop_front();
+      } else {
+        ++unmatched_;
+      }
+      frames_dropped_reported_ = std::max<int64_t>(frames_dropped_reported_,
+                                                   static_cast<int64_t>(r.frames_dropped()));
+      if (calibrating_ && !calibration_over_ &&
+          r.calibration_state() == v1::CALIBRATION_STATE_TRACKING) {
+        calibration_over_ = true;
+        if (r.profile_source() == v1::PROFILE_SOURCE_CALIBRATED) {
+          calibrated_now = true;
+          calibration_time_s_ = 1e-9 * static_cast<double>(recv_ns - first_sent_ns_);
+        } else {
+          calibration_failed_now = true;
+        }
+      }
+      if (run_->options.mode == Mode::kClosedLoop &&
+          !run_->stop_sending.load(std::memory_order_relaxed) && !finishing_) {
+        const int outstanding = static_cast<int>(unsent_.size() + inflight_.size());
+        refill = std::max(0, run_->options.window - outstanding);
+        for (int i = 0; i < refill; ++i) QueueLocked(recv_ns);
+      }
+    }
+    if (calibrated_now || calibration_failed_now) run_->calibrations_open.fetch_sub(1);
+    const int code = r.has_status() ? r.status().code() : 0;
+    if (sched_ns >= 0) {
+      absl::MutexLock lock(&run_->mu);
+      run_->max_lift_time_us = std::max(run_->max_lift_time_us, r.lift_time_us());
+      if (code != 0) ++run_->errors[absl::StrCat("frame/", CodeName(code))];
+      if (run_->Measured(sched_ns)) {
+        run_->rtt.Record(recv_ns - sent_ns);
+        run_->rtt_scheduled.Record(recv_ns - sched_ns);
+        run_->server_time.Record(r.server_send_time_ns() - r.server_receive_time_ns());
+        if (code == 0) ++run_->window_ok;
+      } else if (sched_ns < run_->measure_start_ns.load(std::memory_order_relaxed)) {
+        run_->warmup_rtt.Record(recv_ns - sent_ns);
+      }
+    } else {
+      run_->Error(code != 0 ? absl::StrCat("frame/", CodeName(code)) : "frame/UNMATCHED_SEQ");
+    }
+    if (refill > 0) MaybeWrite();
+    StartRead(&read_msg_);
+  }
+
+  void OnDone(const grpc::Status& status) override {
+    absl::MutexLock lock(&mu_);
+    status_ = status;
+    done_ = true;
+    unanswered_at_end_ += static_cast<int64_t>(inflight_.size() + unsent_.size());
+    inflight_.clear();
+    unsent_.clear();
+  }
+
+  // Valid after OnDone.
+  struct Totals {
+    int64_t sent = 0, answered = 0, skipped = 0, unmatched = 0, dropped_reported = 0,
+            unanswered_at_end = 0, client_queue_dropped = 0;
+    bool calibrating = false, calibration_over = false, calibrated = false;
+    double calibration_time_s = 0;
+    grpc::Status status;
+    bool cancelled = false, write_failed = false;
+  };
+  Totals totals() {
+    absl::MutexLock lock(&mu_);
+    Totals t;
+    t.sent = sent_;
+    t.answered = answered_;
+    t.skipped = skipped_;
+    t.unmatched = unmatched_;
+    t.dropped_reported = frames_dropped_reported_;
+    t.unanswered_at_end = unanswered_at_end_;
+    t.client_queue_dropped = client_queue_dropped_;
+    t.calibrating = calibrating_;
+    t.calibration_over = calibration_over_;
+    t.calibrated = calibration_over_ && calibration_time_s_ > 0;
+    t.calibration_time_s = calibration_time_s_;
+    t.status = status_;
+    t.cancelled = cancelled_;
+    t.write_failed = write_failed_;
+    return t;
+  }
+
+ private:
+  struct Queued {
+    uint64_t seq;
+    int64_t sched_ns;
+  };
+  struct Inflight {
+    uint64_t seq;
+    int64_t sched_ns, sent_ns;
+  };
+
+  void QueueLocked(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (static_cast<int>(unsent_.size()) >= run_->options.max_client_queue) {
+      // Like a device: the newest frame wins over a backlog.
+      unsent_.pop_front();
+      ++client_queue_dropped_;
+    }
+    unsent_.push_back({next_seq_++, sched_ns});
+    if (run_->Measured(sched_ns)) {
+      absl::MutexLock lock(&run_->mu);
+      ++run_->window_sent;
+    }
+  }
+
+  // Starts a write if none is outstanding and a frame waits.
+  void MaybeWrite() {
+    {
+      absl::MutexLock lock(&mu_);
+      if (writing_ || unsent_.empty() || done_ || write_failed_) return;
+      const Queued q = unsent_.front();
+      unsent_.pop_front();
+      const int n = static_cast<int>(input_->frames.size());
+      // Play the sequence forward and back so the motion stays smooth.
+      const int period = std::max(1, 2 * n - 2);
+      int idx = static_cast<int>(frame_counter_++ % static_cast<uint64_t>(period));
+      if (idx >= n) idx = period - idx;
+      write_msg_ = input_->frames[static_cast<size_t>(idx)];
+      write_msg_.set_seq(q.seq);
+      write_msg_.set_capture_time_ns(q.sched_ns);
+      const int64_t sent = NowNs();
+      if (first_sent_ns_ == 0) first_sent_ns_ = sent;
+      inflight_.push_back({q.seq, q.sched_ns, sent});
+      ++sent_;
+      writing_ = true;
+      if (run_->Measured(q.sched_ns)) {
+        absl::MutexLock rl(&run_->mu);
+        run_->send_lag.Record(sent - q.sched_ns);
+      }
+    }
+    StartWrite(&write_msg_);
+  }
+
+  RunState* const run_;
+  const UserInput* const input_;
+  grpc::ClientContext ctx_;
+  v1::FrameIn write_msg_;  // owned by the outstanding write
+  v1::PoseOut read_msg_;   // owned by the outstanding read
+
+  absl::Mutex mu_;
+  std::deque<Queued> unsent_ ABSL_GUARDED_BY(mu_);
+  std::deque<Inflight> inflight_ ABSL_GUARDED_BY(mu_);
+  uint64_t next_seq_ ABSL_GUARDED_BY(mu_) = 1;
+  uint64_t frame_counter_ ABSL_GUARDED_BY(mu_) = 0;
+  bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  bool finishing_ ABSL_GUARDED_BY(mu_) = false;
+  bool done_ ABSL_GUARDED_BY(mu_) = false;
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+  bool write_failed_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status status_ ABSL_GUARDED_BY(mu_);
+  int64_t first_sent_ns_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t sent_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t answered_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t skipped_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t unmatched_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t frames_dropped_reported_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t unanswered_at_end_ ABSL_GUARDED_BY(mu_) = 0;
+  int64_t client_queue_dropped_ ABSL_GUARDED_BY(mu_) = 0;
+  const bool calibrating_;
+  bool calibration_over_ ABSL_GUARDED_BY(mu_) = false;
+  double calibration_time_s_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+absl::Status Validate(const LoadgenOptions& o) {
+  auto bad = [](const std::string& why) { return absl::InvalidArgumentError(why); };
+  if (o.target.empty()) return bad("--target: empty");
+  if (o.sessions < 1 || o.sessions > 100000) return bad("--sessions: must be in 1..100000");
+  if (!(o.rate_hz > 0) || o.rate_hz > 100000) return bad("--rate: must be in (0, 100000] Hz");
+  if (o.window < 1 || o.window > 1000) return bad("--window: must be in 1..1000");
+  if (!(o.duration_s > 0) || o.duration_s > 86400) return bad("--duration: must be in (0, 86400] s");
+  if (!(o.warmup_s >= 0) || o.warmup_s > 3600) return bad("--warmup: must be in [0, 3600] s");
+  if (!(o.warmup_max_s >= o.warmup_s)) return bad("--warmup-max: must be >= --warmup");
+  if (!(o.drain_s >= 0) || o.drain_s > 600) return bad("--drain: must be in [0, 600] s");
+  if (o.channels < 1 || o.channels > 1024) return bad("--channels: must be in 1..1024");
+  if (!(o.noise_px >= 0) || o.noise_px > 100) return bad("--noise-px: must be in [0, 100]");
+  if (o.sequence_frames < 2 || o.sequence_frames > 100000) {
+    return bad("--sequence-frames: must be in 2..100000");
+  }
+  if (o.calibration_frames < 0) return bad("--calibration-frames: must be >= 0");
+  if (o.max_client_queue < 1) return bad("--max-client-queue: must be >= 1");
+  if (!(o.open_timeout_s > 0)) return bad("open timeout: must be > 0");
+  return absl::OkStatus();
+}
+
+void SleepUntilNs(int64_t t_ns) {
+  const int64_t d = t_ns - NowNs();
+  if (d > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(d));
+}
+
+}  // namespace
+
+LatencySummary LatencySummary::Of(const Histogram& h) {
+  LatencySummary s;
+  s.count = h.count();
+  s.mean_ms = 1e-6 * h.mean_ns();
+  s.p50_ms = 1e-6 * static_cast<double>(h.Quantile(0.5));
+  s.p90_ms = 1e-6 * static_cast<double>(h.Quantile(0.9));
+  s.p99_ms = 1e-6 * static_cast<double>(h.Quantile(0.99));
+  s.p999_ms = 1e-6 * static_cast<double>(h.Quantile(0.999));
+  s.max_ms = 1e-6 * static_cast<double>(h.max_ns());
+  return s;
+}
+
+absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
+  if (absl::Status s = Validate(options); !s.ok()) return s;
+  LoadReport report;
+  report.options = options;
+  const LoadgenOptions& o = report.options;
+  std::string prefix = o.user_prefix;
+  if (prefix.empty()) {
+    prefix = absl::StrCat("loadgen-", getpid(), "-", absl::ToUnixMillis(absl::Now()), "-");
+  }
+
+  // The synthetic users (the slow part of start-up, before any traffic).
+  std::vector<UserInput> users;
+  users.reserve(static_cast<size_t>(o.sessions));
+  for (int i = 0; i < o.sessions; ++i) {
+    absl::StatusOr<UserInput> u = MakeUser(o, i);
+    if (!u.ok()) return u.status();
+    users.push_back(*std::move(u));
+  }
+
+  std::vector<std::shared_ptr<grpc::Channel>> channels;
+  std::vector<std::unique_ptr<v1::HandLift::Stub>> stubs;
+  for (int c = 0; c < o.channels; ++c) {
+    grpc::ChannelArguments args;
+    // Separate connections: one HTTP/2 connection per channel.
+    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+    args.SetInt("handlift.loadgen.channel", c);
+    channels.push_back(
+        grpc::CreateCustomChannel(o.target, grpc::InsecureChannelCredentials(), args));
+    stubs.push_back(v1::HandLift::NewStub(channels.back()));
+  }
+  for (auto& ch : channels) {
+    if (!ch->WaitForConnected(DeadlineIn(o.open_timeout_s))) {
+      return absl::UnavailableError(absl::StrCat(o.target, ": cannot connect within ",
+                                                 o.open_timeout_s, " s"));
+    }
+  }
+
+  RunState run(o);
+  // Open every session first, so session set-up is not in the measurement.
+  std::vector<std::unique_ptr<SessionStream>> streams;
+  std::vector<v1::OpenSessionResponse> opened;
+  for (int i = 0; i < o.sessions; ++i) {
+    v1::OpenSessionRequest req;
+    *req.mutable_camera() = users[static_cast<size_t>(i)].camera;
+    req.set_handedness(users[static_cast<size_t>(i)].hand);
+    req.set_layout(v1::KEYPOINT_LAYOUT_MEDIAPIPE_21);
+    req.set_user_id(absl::StrCat(prefix, i));
+    req.mutable_calibration()->set_mode(v1::CALIBRATION_MODE_AUTO);
+    req.mutable_calibration()->set_frames(static_cast<uint32_t>(o.calibration_frames));
+    grpc::ClientContext ctx;
+    ctx.set_deadline(DeadlineIn(o.open_timeout_s));
+    v1::OpenSessionResponse resp;
+    grpc::Status s = stubs[static_cast<size_t>(i % o.channels)]->OpenSession(&ctx, req, &resp);
+    if (!s.ok()) {
+      run.Error(absl::StrCat("open/", CodeName(s.error_code())));
+      continue;
+    }
+    opened.push_back(resp);
+    streams.push_back(std::make_unique<SessionStream>(
+        &run, &users[static_cast<size_t>(i)], stubs[static_cast<size_t>(i % o.channels)].get(),
+        resp));
+  }
+  report.sessions_opened = static_cast<int>(streams.size());
+  if (streams.empty()) {
+    absl::MutexLock lock(&run.mu);
+    std::string why;
+    for (const auto& [k, v] : run.errors) absl::StrAppend(&why, " ", k, " x", v);
+    return absl::UnavailableError(absl::StrCat("no session could be opened:", why));
+  }
+  for (auto& s : streams) s->Start();
+
+  const int n = static_cast<int>(streams.size());
+  const int64_t t0 = NowNs() + 20'000'000;  // first frame in 20 ms
+  const int64_t period = static_cast<int64_t>(1e9 / o.rate_hz);
+  ProcSample server_start, server_end;
+  rusage self_start{}, self_end{};
+  int64_t window_start_ns = 0;
+  report.loadavg_start = LoadAverage1();
+
+  // Starts the measured window `now` if the warm-up is over.
+  auto maybe_start_window = [&](int64_t now) {
+    if (run.measure_start_ns.load() != kNever) return;
+    const double since = 1e-9 * static_cast<double>(now - t0);
+    if (since < o.warmup_s) return;
+    if (o.warmup_until_calibrated && run.calibrations_open.load() > 0 && since < o.warmup_max_s) {
+      return;
+    }
+    window_start_ns = now;
+    if (o.server_pid > 0) server_start = SampleProcess(o.server_pid);
+    getrusage(RUSAGE_SELF, &self_start);
+    run.measure_end_ns.store(now + static_cast<int64_t>(o.duration_s * 1e9));
+    run.measure_start_ns.store(now);
+  };
+
+  if (o.mode == Mode::kOpenLoop) {
+    // Session i's k-th frame is due at t0 + k T + i T / n: an even spread.
+    for (int64_t event = 0;; ++event) {
+      const int i = static_cast<int>(event % n);
+      const int64_t k = event / n;
+      const int64_t due = t0 + k * period + static_cast<int64_t>(i) * period / n;
+      maybe_start_window(NowNs());
+      if (due >= run.measure_end_ns.load()) break;
+      if (due > NowNs()) SleepUntilNs(due);
+      streams[static_cast<size_t>(i)]->Schedule(due);
+    }
+  } else {
+    SleepUntilNs(t0);
+    for (auto& s : streams) s->Prime();
+    while (NowNs() < run.measure_end_ns.load()) {
+      maybe_start_window(NowNs());
+      const int64_t end = run.measure_end_ns.load();
+      SleepUntilNs(std::min(end, NowNs() + 5'000'000));
+    }
+  }
+  const int64_t window_end_ns = NowNs();
+  run.stop_sending.store(true);
+  if (o.server_pid > 0) server_end = SampleProcess(o.server_pid);
+  getrusage(RUSAGE_SELF, &self_end);
+  report.loadavg_end = LoadAverage1();
+
+  // Drain: wait for the replies still due, then end every stream.
+  const int64_t drain_deadline = NowNs() + static_cast<int64_t>(o.drain_s * 1e9);
+  while (NowNs() < drain_deadline) {
+    int outstanding = 0;
+    for (auto& s : streams) outstanding += s->Outstanding();
+    if (outstanding == 0) break;
+    SleepUntilNs(NowNs() + 5'000'000);
+  }
+  for (auto& s : streams) s->Finish();
+  for (auto& s : streams) {
+    const double left = std::max(0.5, 1e-9 * static_cast<double>(drain_deadline - NowNs()));
+    if (!s->WaitDone(absl::Seconds(left))) {
+      s->Cancel();
+      s->WaitDone(absl::InfiniteDuration());
+    }
+  }
+  for (size_t i = 0; i < opened.size(); ++i) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(DeadlineIn(5));
+    v1::CloseSessionRequest req;
+    req.set_session_id(opened[i].session_id());
+    req.set_resume_token(opened[i].resume_token());
+    v1::CloseSessionResponse resp;
+    grpc::Status s = stubs[i % static_cast<size_t>(o.channels)]->CloseSession(&ctx, req, &resp);
+    if (!s.ok()) run.Error(absl::StrCat("close/", CodeName(s.error_code())));
+  }
+
+  // The report.
+  for (auto& s : streams) {
+    const SessionStream::Totals t = s->totals();
+    report.frames_sent += t.sent;
+    report.frames_answered += t.answered;
+    report.frames_skipped_by_server += t.skipped;
+    report.frames_dropped_reported += t.dropped_reported;
+    report.frames_unanswered_at_end += t.unanswered_at_end;
+    report.client_queue_dropped += t.client_queue_dropped;
+    if (t.cancelled) {
+      run.Error("stream/CANCELLED_AT_DRAIN_TIMEOUT");
+    } else if (!t.status.ok()) {
+      run.Error(absl::StrCat("stream/", CodeName(t.status.error_code())));
+    }
+    if (t.calibrating) {
+      ++report.sessions_calibrating;
+      if (t.calibrated) {
+        ++report.sessions_calibrated;
+        report.calibration_times_s.push_back(t.calibration_time_s);
+      } else if (t.calibration_over) {
+        ++report.sessions_calibration_failed;
+      }
+    }
+  }
+  std::sort(report.calibration_times_s.begin(), report.calibration_times_s.end());
+  {
+    absl::MutexLock lock(&run.mu);
+    report.errors = run.errors;
+    for (const auto& [k, v] : run.errors) report.total_errors += v;
+    report.window_sent = run.window_sent;
+    report.window_answered_ok = run.window_ok;
+    report.rtt = LatencySummary::Of(run.rtt);
+    report.rtt_scheduled = LatencySummary::Of(run.rtt_scheduled);
+    report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);
+    report.send_lag = LatencySummary::Of(run.send_lag);
+    report.server_time = LatencySummary::Of(run.server_time);
+    report.rtt_histogram = run.rtt;
+    report.rtt_scheduled_histogram = run.rtt_scheduled;
+    const bool any_calibration = report.sessions_calibrating > 0;
+    report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
+  }
+  const int64_t started = run.measure_start_ns.load();
+  report.measured_window_s =
+      started == kNever ? 0 : 1e-9 * static_cast<double>(window_end_ns - window_start_ns);
+  report.warmup_used_s = started == kNever ? 0 : 1e-9 * static_cast<double>(started - t0);
+  if (report.measured_window_s > 0) {
+    report.offered_fps = static_cast<double>(report.window_sent) / report.measured_window_s;
+    report.achieved_fps = static_cast<double>(report.window_answered_ok) / report.measured_window_s;
+    auto cpu = [](const rusage& u) {
+      return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+             1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+    };
+    report.loadgen_cpu_cores = (cpu(self_end) - cpu(self_start)) / report.measured_window_s;
+  }
+  if (o.server_pid > 0 && server_start.ok && server_end.ok) {
+    ServerUsage& u = report.server;
+    u.sampled = true;
+    u.cpu_s = server_end.cpu_s - server_start.cpu_s;
+    u.cpu_cores = report.measured_window_s > 0 ? u.cpu_s / report.measured_window_s : 0;
+    u.cpu_s_per_frame =
+        report.window_answered_ok > 0 ? u.cpu_s / static_cast<double>(report.window_answered_ok) : 0;
+    u.rss_mb_start = server_start.rss_mb;
+    u.rss_mb_end = server_end.rss_mb;
+    u.rss_mb_peak = server_end.hwm_mb;
+  }
+  return report;
+}
+
+}  // namespace handlift::loadgen

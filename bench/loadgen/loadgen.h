@@ -1,0 +1,129 @@
+// handlift-loadgen: N concurrent sessions of synthetic users streaming 2D
+// keypoints to a handlift server, measuring what a device would see.
+//
+// Open loop (default): every session sends at a fixed rate on a fixed
+// schedule, whatever the server does; latency is measured both from the
+// moment a frame was handed to gRPC and from the moment it was SCHEDULED, so
+// a stalled server or a stalled generator (coordinated omission) shows up in
+// the second. Closed loop: every session keeps `window` frames in flight and
+// sends the next as soon as one is answered — the saturation throughput.
+//
+// Runs on gRPC's callback API: one scheduler thread plus gRPC's own few
+// threads, so the generator stays small next to the server on the same
+// machine (its own CPU use is reported).
+#ifndef HANDLIFT_BENCH_LOADGEN_LOADGEN_H_
+#define HANDLIFT_BENCH_LOADGEN_LOADGEN_H_
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "loadgen/histogram.h"
+
+namespace handlift::loadgen {
+
+enum class Mode { kOpenLoop, kClosedLoop };
+enum class HandMix { kRight, kLeft, kMixed };
+
+struct LoadgenOptions {
+  std::string target = "127.0.0.1:50051";  // host:port of the server
+  std::string label;                       // names the run in the report ("service", "echo")
+  int sessions = 10;
+  Mode mode = Mode::kOpenLoop;
+  double rate_hz = 60;  // per session (open loop); also the synthetic motion's frame rate
+  int window = 1;       // frames in flight per session (closed loop)
+  // Frames scheduled in the first warmup_s are not measured. With
+  // warmup_until_calibrated, the measured window starts only when every
+  // session has finished calibrating (or at warmup_max_s).
+  double warmup_s = 5;
+  bool warmup_until_calibrated = false;
+  double warmup_max_s = 120;
+  double duration_s = 10;  // the measured window
+  double drain_s = 5;      // after the window: wait this long for replies
+  int channels = 4;        // HTTP/2 connections; sessions round-robin over them
+  uint64_t seed = 1;       // session i is synthetic user seed + i
+  double noise_px = 1.0;   // N(0, noise^2) on every keypoint
+  bool all_joints = true;  // all 21 joints, else the paper's 11
+  HandMix hands = HandMix::kMixed;
+  int sequence_frames = 300;     // synthetic frames per user, played back and forth
+  int calibration_frames = 0;    // per session; 0 = the server's default
+  std::string user_prefix;       // user ids are prefix + i; "" = a unique per-run prefix
+  int max_client_queue = 1000;   // per-session unsent frames before the oldest is dropped
+  int server_pid = 0;            // > 0: sample this process's CPU and RSS from /proc
+  double open_timeout_s = 10;
+};
+
+// Latency summary of one histogram, milliseconds.
+struct LatencySummary {
+  int64_t count = 0;
+  double mean_ms = 0, p50_ms = 0, p90_ms = 0, p99_ms = 0, p999_ms = 0, max_ms = 0;
+  static LatencySummary Of(const Histogram& h);
+};
+
+struct ServerUsage {
+  bool sampled = false;
+  double cpu_s = 0;              // user + system over the measured window
+  double cpu_s_per_frame = 0;    // cpu_s / answered frames in the window
+  double cpu_cores = 0;          // cpu_s / window length
+  double rss_mb_start = 0, rss_mb_end = 0, rss_mb_peak = 0;  // VmRSS, VmHWM
+};
+
+struct LoadReport {
+  LoadgenOptions options;
+  std::string server_mode;  // "echo" if every session answered with lift_time_us 0 and no calibration
+  double measured_window_s = 0;
+  double warmup_used_s = 0;  // when the measured window started, s after the first frame
+  int sessions_opened = 0;
+  int64_t frames_sent = 0;        // whole run
+  int64_t frames_answered = 0;    // whole run, any status
+  int64_t window_sent = 0;        // scheduled inside the measured window
+  int64_t window_answered_ok = 0;
+  double offered_fps = 0;         // window_sent / window
+  double achieved_fps = 0;        // window_answered_ok / window
+  // Frames without a reply, inferred from the reply sequence numbers
+  // (a later frame answered first), and the server's own count
+  // (sum over sessions of the last PoseOut.frames_dropped).
+  int64_t frames_skipped_by_server = 0;
+  int64_t frames_dropped_reported = 0;
+  int64_t frames_unanswered_at_end = 0;  // still pending after the drain
+  int64_t client_queue_dropped = 0;      // open loop: the generator's own overflow
+  // "open/CODE", "stream/CODE", "frame/CODE" -> count.
+  std::map<std::string, int64_t> errors;
+  int64_t total_errors = 0;
+  LatencySummary rtt;            // measured window, from the actual send
+  LatencySummary rtt_scheduled;  // measured window, from the scheduled send
+  LatencySummary warmup_rtt;     // warm-up, from the actual send
+  LatencySummary send_lag;       // actual send - scheduled send (generator health)
+  LatencySummary server_time;    // server_send - server_receive, measured window
+  Histogram rtt_histogram, rtt_scheduled_histogram;
+  // Calibration: sessions that started CALIBRATING and later reported
+  // TRACKING with a CALIBRATED profile, and the seconds from their first
+  // frame to the first such reply.
+  int sessions_calibrating = 0;
+  int sessions_calibrated = 0;
+  int sessions_calibration_failed = 0;  // TRACKING, but not with a calibrated profile
+  std::vector<double> calibration_times_s;
+  ServerUsage server;
+  double loadgen_cpu_cores = 0;  // the generator's own CPU over the window
+  double loadavg_start = 0, loadavg_end = 0;
+};
+
+// Runs one load test. Errors: InvalidArgument for bad options (naming the
+// option); Unavailable if no session could be opened. Per-frame and
+// per-session failures are counted in the report, not returned.
+absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options);
+
+// The human summary, and the report as JSON (nlohmann; stable keys,
+// documented in docs/performance.md). `baseline`, if given, is another
+// run's report (normally the echo server's) and adds the service / baseline
+// ratios for throughput and latency.
+std::string HumanSummary(const LoadReport& r, const LoadReport* baseline = nullptr);
+std::string ReportJson(const LoadReport& r, const LoadReport* baseline = nullptr);
+// Reads back the parts of a JSON report that comparisons need.
+absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source);
+
+}  // namespace handlift::loadgen
+
+#endif  // HANDLIFT_BENCH_LOADGEN_LOADGEN_H_

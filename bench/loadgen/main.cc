@@ -1,0 +1,178 @@
+// handlift-loadgen: see loadgen.h and docs/performance.md.
+#include <cstdio>
+#include <fstream>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "loadgen/loadgen.h"
+
+namespace {
+
+constexpr char kUsage[] =
+    R"(usage: handlift-loadgen [options]
+Streams synthetic users' 2D keypoints to a handlift server and reports
+round-trip latency, throughput, drops, errors and calibration times.
+  --target HOST:PORT        server (default 127.0.0.1:50051)
+  --label NAME              names the run in the report (e.g. service, echo)
+  --sessions N              concurrent sessions, each a different synthetic user (default 10)
+  --mode open|closed        open: fixed schedule at --rate per session (default);
+                            closed: --window frames in flight per session
+  --rate HZ                 frames per second per session, open loop (default 60)
+  --window K                frames in flight per session, closed loop (default 1)
+  --duration S              measured window, seconds (default 10)
+  --warmup S                unmeasured start, seconds (default 5)
+  --warmup-until-calibrated the measured window starts once every session has
+                            finished calibrating (at most --warmup-max S, default 120)
+  --drain S                 wait for outstanding replies after the window (default 5)
+  --channels N              HTTP/2 connections (default 4)
+  --seed N                  session i is synthetic user N + i (default 1)
+  --noise-px S              Gaussian keypoint noise, pixels (default 1)
+  --joints all|fl11         send all 21 joints or the paper's 11 (default all)
+  --hands mixed|right|left  (default mixed: even sessions right, odd left)
+  --sequence-frames N       synthetic frames per user, played back and forth (default 300)
+  --calibration-frames N    calibration window per session; 0 = server default
+  --user-prefix P           user ids P0, P1, ... (default: unique per run, so every
+                            session calibrates)
+  --max-client-queue N      unsent frames per session before the oldest is dropped (1000)
+  --server-pid PID          sample the server's CPU and RSS from /proc (same machine)
+  --json PATH               write the report as JSON
+  --baseline PATH           a JSON report of the echo server from the same run: adds
+                            the service / echo ratios
+  --fail-on-errors          exit 3 if any error was counted
+Exit codes: 0 ok, 1 the run failed, 2 usage error, 3 errors counted (--fail-on-errors).
+)";
+
+int UsageError(const std::string& why) {
+  std::fprintf(stderr, "handlift-loadgen: %s\n\n%s", why.c_str(), kUsage);
+  return 2;
+}
+
+bool ReadFile(const std::string& path, std::string* out) {
+  std::ifstream f(path);
+  if (!f) return false;
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  *out = ss.str();
+  return static_cast<bool>(f) || f.eof();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using handlift::loadgen::HandMix;
+  using handlift::loadgen::LoadgenOptions;
+  using handlift::loadgen::Mode;
+  LoadgenOptions o;
+  std::string json_path, baseline_path;
+  bool fail_on_errors = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (a == "--warmup-until-calibrated") {
+      o.warmup_until_calibrated = true;
+      continue;
+    }
+    if (a == "--fail-on-errors") {
+      fail_on_errors = true;
+      continue;
+    }
+    if (i + 1 >= argc) return UsageError(a + ": needs a value (or is unknown)");
+    const std::string v = argv[++i];
+    auto dbl = [&](double* out) { return absl::SimpleAtod(v, out); };
+    auto integer = [&](int* out) { return absl::SimpleAtoi(v, out); };
+    bool ok = true;
+    if (a == "--target") {
+      o.target = v;
+    } else if (a == "--label") {
+      o.label = v;
+    } else if (a == "--sessions") {
+      ok = integer(&o.sessions);
+    } else if (a == "--mode") {
+      ok = v == "open" || v == "closed";
+      o.mode = v == "closed" ? Mode::kClosedLoop : Mode::kOpenLoop;
+    } else if (a == "--rate") {
+      ok = dbl(&o.rate_hz);
+    } else if (a == "--window") {
+      ok = integer(&o.window);
+    } else if (a == "--duration") {
+      ok = dbl(&o.duration_s);
+    } else if (a == "--warmup") {
+      ok = dbl(&o.warmup_s);
+      if (o.warmup_max_s < o.warmup_s) o.warmup_max_s = o.warmup_s;
+    } else if (a == "--warmup-max") {
+      ok = dbl(&o.warmup_max_s);
+    } else if (a == "--drain") {
+      ok = dbl(&o.drain_s);
+    } else if (a == "--channels") {
+      ok = integer(&o.channels);
+    } else if (a == "--seed") {
+      ok = absl::SimpleAtoi(v, &o.seed);
+    } else if (a == "--noise-px") {
+      ok = dbl(&o.noise_px);
+    } else if (a == "--joints") {
+      ok = v == "all" || v == "fl11";
+      o.all_joints = v == "all";
+    } else if (a == "--hands") {
+      ok = v == "mixed" || v == "right" || v == "left";
+      o.hands = v == "right" ? HandMix::kRight : v == "left" ? HandMix::kLeft : HandMix::kMixed;
+    } else if (a == "--sequence-frames") {
+      ok = integer(&o.sequence_frames);
+    } else if (a == "--calibration-frames") {
+      ok = integer(&o.calibration_frames);
+    } else if (a == "--user-prefix") {
+      o.user_prefix = v;
+    } else if (a == "--max-client-queue") {
+      ok = integer(&o.max_client_queue);
+    } else if (a == "--server-pid") {
+      ok = integer(&o.server_pid);
+    } else if (a == "--json") {
+      json_path = v;
+    } else if (a == "--baseline") {
+      baseline_path = v;
+    } else {
+      return UsageError("unknown option " + a);
+    }
+    if (!ok) return UsageError(a + ": bad value '" + v + "'");
+  }
+
+  std::optional<handlift::loadgen::LoadReport> baseline;
+  if (!baseline_path.empty()) {
+    std::string text;
+    if (!ReadFile(baseline_path, &text)) {
+      std::fprintf(stderr, "handlift-loadgen: %s: cannot read\n", baseline_path.c_str());
+      return 1;
+    }
+    auto b = handlift::loadgen::ParseReportJson(text, baseline_path);
+    if (!b.ok()) {
+      std::fprintf(stderr, "handlift-loadgen: %s\n", std::string(b.status().message()).c_str());
+      return 1;
+    }
+    baseline = *std::move(b);
+  }
+
+  auto report = handlift::loadgen::RunLoad(o);
+  if (!report.ok()) {
+    const bool usage = report.status().code() == absl::StatusCode::kInvalidArgument;
+    std::fprintf(stderr, "handlift-loadgen: %s\n", std::string(report.status().message()).c_str());
+    return usage ? 2 : 1;
+  }
+  const auto* base = baseline ? &*baseline : nullptr;
+  std::fputs(handlift::loadgen::HumanSummary(*report, base).c_str(), stdout);
+  if (!json_path.empty()) {
+    std::ofstream f(json_path);
+    f << handlift::loadgen::ReportJson(*report, base);
+    if (!f) {
+      std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", json_path.c_str());
+      return 1;
+    }
+  }
+  if (fail_on_errors && report->total_errors > 0) return 3;
+  return 0;
+}

@@ -1,0 +1,237 @@
+// The load report: human summary, JSON, and reading a baseline back.
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "loadgen/loadgen.h"
+
+namespace handlift::loadgen {
+namespace {
+
+using nlohmann::json;
+
+const char* ModeName(Mode m) { return m == Mode::kOpenLoop ? "open" : "closed"; }
+const char* HandsName(HandMix h) {
+  return h == HandMix::kRight ? "right" : h == HandMix::kLeft ? "left" : "mixed";
+}
+
+json LatencyJson(const LatencySummary& s) {
+  return {{"count", s.count},   {"mean", s.mean_ms}, {"p50", s.p50_ms}, {"p90", s.p90_ms},
+          {"p99", s.p99_ms},    {"p99_9", s.p999_ms}, {"max", s.max_ms}};
+}
+
+LatencySummary LatencyFromJson(const json& j) {
+  LatencySummary s;
+  s.count = j.value("count", int64_t{0});
+  s.mean_ms = j.value("mean", 0.0);
+  s.p50_ms = j.value("p50", 0.0);
+  s.p90_ms = j.value("p90", 0.0);
+  s.p99_ms = j.value("p99", 0.0);
+  s.p999_ms = j.value("p99_9", 0.0);
+  s.max_ms = j.value("max", 0.0);
+  return s;
+}
+
+json HistogramJson(const Histogram& h) {
+  json buckets = json::array();
+  for (const Histogram::Bucket& b : h.NonEmptyBuckets()) {
+    buckets.push_back({b.lower_ns, b.upper_ns, b.count});
+  }
+  return {{"unit", "ns"}, {"buckets_lower_upper_count", buckets}};
+}
+
+double Ratio(double a, double b) { return b > 0 ? a / b : 0; }
+
+double Quantile(const std::vector<double>& sorted, double q) {
+  if (sorted.empty()) return 0;
+  const size_t i = static_cast<size_t>(std::ceil(q * static_cast<double>(sorted.size())));
+  return sorted[std::min(sorted.size() - 1, i == 0 ? 0 : i - 1)];
+}
+
+// Service / baseline ratios measured in the same run of loadtest.sh.
+struct Ratios {
+  double throughput, p50, p90, p99, p999, sched_p99;
+};
+Ratios Compare(const LoadReport& r, const LoadReport& b) {
+  return {Ratio(r.achieved_fps, b.achieved_fps), Ratio(r.rtt.p50_ms, b.rtt.p50_ms),
+          Ratio(r.rtt.p90_ms, b.rtt.p90_ms),     Ratio(r.rtt.p99_ms, b.rtt.p99_ms),
+          Ratio(r.rtt.p999_ms, b.rtt.p999_ms),
+          Ratio(r.rtt_scheduled.p99_ms, b.rtt_scheduled.p99_ms)};
+}
+
+std::string LatencyLine(const char* name, const LatencySummary& s) {
+  return absl::StrFormat("  %-26s n=%-8d p50 %7.3f  p90 %7.3f  p99 %7.3f  p99.9 %7.3f  max %8.3f ms\n",
+                         name, s.count, s.p50_ms, s.p90_ms, s.p99_ms, s.p999_ms, s.max_ms);
+}
+
+}  // namespace
+
+std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
+  const LoadgenOptions& o = r.options;
+  std::string s;
+  absl::StrAppendFormat(&s, "handlift-loadgen [%s] %s -> %s (server mode: %s)\n",
+                        o.label.empty() ? "run" : o.label, ModeName(o.mode), o.target,
+                        r.server_mode);
+  if (o.mode == Mode::kOpenLoop) {
+    absl::StrAppendFormat(&s, "  %d sessions x %g Hz", r.sessions_opened, o.rate_hz);
+  } else {
+    absl::StrAppendFormat(&s, "  %d sessions, window %d in flight", r.sessions_opened, o.window);
+  }
+  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels\n",
+                        o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels);
+  absl::StrAppendFormat(&s, "  warm-up %.1f s, measured window %.1f s, load average %.2f -> %.2f\n",
+                        r.warmup_used_s, r.measured_window_s, r.loadavg_start, r.loadavg_end);
+  absl::StrAppendFormat(&s, "  throughput: offered %.0f frames/s, achieved %.0f frames/s (OK replies)\n",
+                        r.offered_fps, r.achieved_fps);
+  s += "  round-trip latency (measured window):\n";
+  s += LatencyLine("from send", r.rtt);
+  if (o.mode == Mode::kOpenLoop) s += LatencyLine("from scheduled send", r.rtt_scheduled);
+  s += LatencyLine("server receive->send", r.server_time);
+  s += LatencyLine("warm-up, from send", r.warmup_rtt);
+  s += LatencyLine("send lag (sent-scheduled)", r.send_lag);
+  absl::StrAppendFormat(&s,
+                        "  frames: sent %d, answered %d; dropped by newest-frame-wins: %d "
+                        "(server-reported %d); unanswered at end %d; generator queue drops %d\n",
+                        r.frames_sent, r.frames_answered, r.frames_skipped_by_server,
+                        r.frames_dropped_reported, r.frames_unanswered_at_end,
+                        r.client_queue_dropped);
+  absl::StrAppendFormat(&s, "  errors: %d", r.total_errors);
+  for (const auto& [k, v] : r.errors) absl::StrAppendFormat(&s, "  %s=%d", k, v);
+  s += "\n";
+  if (r.sessions_calibrating > 0) {
+    absl::StrAppendFormat(&s,
+                          "  calibration: %d/%d sessions calibrated (%d failed), time from first "
+                          "frame p50 %.2f s, p90 %.2f s, max %.2f s\n",
+                          r.sessions_calibrated, r.sessions_calibrating,
+                          r.sessions_calibration_failed, Quantile(r.calibration_times_s, 0.5),
+                          Quantile(r.calibration_times_s, 0.9),
+                          r.calibration_times_s.empty() ? 0.0 : r.calibration_times_s.back());
+  } else {
+    s += "  calibration: no session calibrated (echo server or stored profiles)\n";
+  }
+  if (r.server.sampled) {
+    absl::StrAppendFormat(&s,
+                          "  server (pid %d): %.3f CPU cores, %.1f us CPU per frame, RSS %.1f -> "
+                          "%.1f MiB (peak %.1f)\n",
+                          o.server_pid, r.server.cpu_cores, 1e6 * r.server.cpu_s_per_frame,
+                          r.server.rss_mb_start, r.server.rss_mb_end, r.server.rss_mb_peak);
+  }
+  absl::StrAppendFormat(&s, "  loadgen itself: %.3f CPU cores\n", r.loadgen_cpu_cores);
+  if (baseline != nullptr) {
+    const Ratios q = Compare(r, *baseline);
+    absl::StrAppendFormat(
+        &s,
+        "  vs %s (same run): throughput %.3fx; latency p50 %.2fx, p90 %.2fx, p99 %.2fx, "
+        "p99.9 %.2fx",
+        baseline->options.label.empty() ? "baseline" : baseline->options.label, q.throughput,
+        q.p50, q.p90, q.p99, q.p999);
+    if (o.mode == Mode::kOpenLoop) absl::StrAppendFormat(&s, "; from-schedule p99 %.2fx", q.sched_p99);
+    s += "\n";
+  }
+  return s;
+}
+
+std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
+  const LoadgenOptions& o = r.options;
+  json j;
+  j["label"] = o.label;
+  j["server_mode"] = r.server_mode;
+  j["options"] = {{"target", o.target},
+                  {"mode", ModeName(o.mode)},
+                  {"sessions", o.sessions},
+                  {"rate_hz", o.rate_hz},
+                  {"window", o.window},
+                  {"warmup_s", o.warmup_s},
+                  {"warmup_until_calibrated", o.warmup_until_calibrated},
+                  {"warmup_max_s", o.warmup_max_s},
+                  {"duration_s", o.duration_s},
+                  {"drain_s", o.drain_s},
+                  {"channels", o.channels},
+                  {"seed", o.seed},
+                  {"noise_px", o.noise_px},
+                  {"joints", o.all_joints ? "all" : "fl11"},
+                  {"hands", HandsName(o.hands)},
+                  {"sequence_frames", o.sequence_frames},
+                  {"calibration_frames", o.calibration_frames},
+                  {"server_pid", o.server_pid}};
+  j["sessions_opened"] = r.sessions_opened;
+  j["warmup_used_s"] = r.warmup_used_s;
+  j["measured_window_s"] = r.measured_window_s;
+  j["offered_fps"] = r.offered_fps;
+  j["achieved_fps"] = r.achieved_fps;
+  j["frames"] = {{"sent", r.frames_sent},
+                 {"answered", r.frames_answered},
+                 {"window_sent", r.window_sent},
+                 {"window_answered_ok", r.window_answered_ok},
+                 {"dropped_newest_frame_wins", r.frames_skipped_by_server},
+                 {"dropped_server_reported", r.frames_dropped_reported},
+                 {"unanswered_at_end", r.frames_unanswered_at_end},
+                 {"generator_queue_dropped", r.client_queue_dropped}};
+  j["errors"] = r.errors;
+  j["total_errors"] = r.total_errors;
+  j["latency_ms"] = {{"rtt", LatencyJson(r.rtt)},
+                     {"rtt_from_schedule", LatencyJson(r.rtt_scheduled)},
+                     {"server_receive_to_send", LatencyJson(r.server_time)},
+                     {"warmup_rtt", LatencyJson(r.warmup_rtt)},
+                     {"send_lag", LatencyJson(r.send_lag)}};
+  j["histograms"] = {{"rtt", HistogramJson(r.rtt_histogram)},
+                     {"rtt_from_schedule", HistogramJson(r.rtt_scheduled_histogram)}};
+  j["calibration"] = {{"sessions_calibrating", r.sessions_calibrating},
+                      {"sessions_calibrated", r.sessions_calibrated},
+                      {"sessions_failed", r.sessions_calibration_failed},
+                      {"time_s_p50", Quantile(r.calibration_times_s, 0.5)},
+                      {"time_s_p90", Quantile(r.calibration_times_s, 0.9)},
+                      {"time_s_max", r.calibration_times_s.empty() ? 0.0
+                                                                    : r.calibration_times_s.back()},
+                      {"times_s", r.calibration_times_s}};
+  j["server"] = {{"sampled", r.server.sampled},
+                 {"cpu_s", r.server.cpu_s},
+                 {"cpu_cores", r.server.cpu_cores},
+                 {"cpu_us_per_frame", 1e6 * r.server.cpu_s_per_frame},
+                 {"rss_mb_start", r.server.rss_mb_start},
+                 {"rss_mb_end", r.server.rss_mb_end},
+                 {"rss_mb_peak", r.server.rss_mb_peak}};
+  j["loadgen_cpu_cores"] = r.loadgen_cpu_cores;
+  j["loadavg_1min"] = {{"start", r.loadavg_start}, {"end", r.loadavg_end}};
+  if (baseline != nullptr) {
+    const Ratios q = Compare(r, *baseline);
+    j["vs_baseline"] = {{"baseline_label", baseline->options.label},
+                        {"baseline_server_mode", baseline->server_mode},
+                        {"baseline_achieved_fps", baseline->achieved_fps},
+                        {"baseline_rtt", LatencyJson(baseline->rtt)},
+                        {"throughput_ratio", q.throughput},
+                        {"rtt_p50_ratio", q.p50},
+                        {"rtt_p90_ratio", q.p90},
+                        {"rtt_p99_ratio", q.p99},
+                        {"rtt_p99_9_ratio", q.p999},
+                        {"rtt_from_schedule_p99_ratio", q.sched_p99}};
+  }
+  return j.dump(2) + "\n";
+}
+
+absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source) {
+  // nlohmann reports errors by exception; none may leave this function.
+  try {
+    const json j = json::parse(text);
+    LoadReport r;
+    r.options.label = j.value("label", std::string());
+    r.options.mode = j.at("options").value("mode", std::string("open")) == "closed"
+                         ? Mode::kClosedLoop
+                         : Mode::kOpenLoop;
+    r.server_mode = j.value("server_mode", std::string());
+    r.achieved_fps = j.at("achieved_fps").get<double>();
+    r.offered_fps = j.value("offered_fps", 0.0);
+    r.total_errors = j.value("total_errors", int64_t{0});
+    r.rtt = LatencyFromJson(j.at("latency_ms").at("rtt"));
+    r.rtt_scheduled = LatencyFromJson(j.at("latency_ms").at("rtt_from_schedule"));
+    return r;
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(source, ": not a loadgen report: ", e.what()));
+  }
+}
+
+}  // namespace handlift::loadgen
