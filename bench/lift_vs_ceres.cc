@@ -14,6 +14,9 @@
 // usage: lift_vs_ceres [--dataset DIR] [--hand left|right] [--sigma S]
 //                      [--seed N] [--joints fl11|all] [--frames N]
 //                      [--min-time-s T] [--ceres-numeric] [--json PATH]
+//                      [--ceres-starts 1|2] [--ceres-finger-starts N] [--ceres-prior-px W]
+//                      [--ceres-initial-theta RAD] [--ceres-max-iterations N]
+//                      [--ceres-function-tolerance T]
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -125,7 +128,10 @@ int Usage(const char* why) {
   std::fprintf(stderr,
                "lift_vs_ceres: %s\nusage: lift_vs_ceres [--dataset DIR] [--hand left|right] "
                "[--sigma S] [--seed N] [--joints fl11|all] [--frames N] [--min-time-s T] "
-               "[--ceres-numeric] [--json PATH]\n",
+               "[--ceres-numeric] [--json PATH] [--ceres-starts 1|2] [--ceres-finger-starts N] "
+               "[--ceres-prior-px W] "
+               "[--ceres-initial-theta RAD] [--ceres-max-iterations N] "
+               "[--ceres-function-tolerance T]\n",
                why);
   return 2;
 }
@@ -136,6 +142,7 @@ int Main(int argc, char** argv) {
   double sigma = 3, min_time_s = 1.0;
   int64_t seed = 1, max_frames = 0;
   bool numeric = false;
+  CeresLifterOptions ceres_options;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&](const char** out) {
@@ -160,6 +167,26 @@ int Main(int argc, char** argv) {
       if (!absl::SimpleAtod(v, &min_time_s)) return Usage("--min-time-s: need a number");
     } else if (a == "--seed" && value(&v)) {
       if (!absl::SimpleAtoi(v, &seed) || seed < 0) return Usage("--seed: need an integer >= 0");
+    } else if (a == "--ceres-starts" && value(&v)) {
+      if (!absl::SimpleAtoi(v, &ceres_options.full_starts)) return Usage("--ceres-starts: 1 or 2");
+    } else if (a == "--ceres-finger-starts" && value(&v)) {
+      if (!absl::SimpleAtoi(v, &ceres_options.finger_starts)) {
+        return Usage("--ceres-finger-starts: integer");
+      }
+    } else if (a == "--ceres-prior-px" && value(&v)) {
+      if (!absl::SimpleAtod(v, &ceres_options.prior_px)) return Usage("--ceres-prior-px: number");
+    } else if (a == "--ceres-initial-theta" && value(&v)) {
+      if (!absl::SimpleAtod(v, &ceres_options.initial_theta)) {
+        return Usage("--ceres-initial-theta: number");
+      }
+    } else if (a == "--ceres-max-iterations" && value(&v)) {
+      if (!absl::SimpleAtoi(v, &ceres_options.max_iterations)) {
+        return Usage("--ceres-max-iterations: integer");
+      }
+    } else if (a == "--ceres-function-tolerance" && value(&v)) {
+      if (!absl::SimpleAtod(v, &ceres_options.function_tolerance)) {
+        return Usage("--ceres-function-tolerance: number");
+      }
     } else if (a == "--frames" && value(&v)) {
       if (!absl::SimpleAtoi(v, &max_frames) || max_frames < 1) return Usage("--frames: need >= 1");
     } else {
@@ -209,7 +236,6 @@ int Main(int argc, char** argv) {
   }
 
   absl::StatusOr<Lifter> fl = Lifter::Create(shared);
-  CeresLifterOptions ceres_options;
   ceres_options.numeric_derivatives = numeric;
   absl::StatusOr<CeresLifter> ceres = CeresLifter::Create(shared, ceres_options);
   if (!fl.ok() || !ceres.ok()) {
@@ -219,11 +245,15 @@ int Main(int argc, char** argv) {
   }
   std::printf("lift_vs_ceres: %s, %zu frames, %s hand, sigma %g px, seed %lld, joints %s\n"
               "profile: calibrated from the 3D ground truth (%d frames, RMS fit %.2f mm)\n"
-              "ceres: %s derivatives, %d full start(s), prior %.2f px/rad\n\n",
+              "ceres: %s derivatives, %d palm start(s), %d finger start(s), prior %.2f px/rad, "
+              "initial theta %.2f, "
+              "max %d iterations, function tolerance %g\n\n",
               dataset.c_str(), gt->size(), hand_name.c_str(), sigma,
               static_cast<long long>(seed), joints.c_str(), report.frames_used,
               1000 * report.rms_fit_error_m, numeric ? "numeric (central)" : "automatic",
-              ceres_options.full_starts, ceres_options.prior_px);
+              ceres_options.full_starts, ceres_options.finger_starts, ceres_options.prior_px,
+              ceres_options.initial_theta,
+              ceres_options.max_iterations, ceres_options.function_tolerance);
   std::vector<MethodResult> results;
   results.push_back(Run("fast_lifting", input, *gt, min_time_s,
                         [&](const Keypoints2D& k) { return fl->Lift(k, *camera); }));

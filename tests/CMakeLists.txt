@@ -9,7 +9,7 @@ function(handlift_add_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
-foreach(area core io tools server client)
+foreach(area core io tools server client bench)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
     if(area STREQUAL "server" OR area STREQUAL "client")
       if(NOT HANDLIFT_BUILD_SERVICE)

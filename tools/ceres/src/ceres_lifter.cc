@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <numbers>
 #include <vector>
@@ -23,6 +24,8 @@ constexpr int kRotationSize = 3;
 constexpr int kWristSize = 3;
 constexpr int kThumbSize = 2;
 constexpr int FingerBlockSize(int f) { return 1 + NumBones(f); }
+// Iteration cap of each digit's solve in the finger initialisation.
+constexpr int kFingerInitIterations = 20;
 
 constexpr std::array<int, 5> kPalmJoints = {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp};
 
@@ -55,61 +58,84 @@ V3<T> Rotate(const V3<T>& a, const T& t, const V3<T>& v) {
   return v * c + a.cross(v) * s + a * (a.dot(v) * (T(1) - c));
 }
 
-// The model's 21 joints in the camera frame, right-hand model: the same
-// equations as handlift::ForwardKinematics (hand_model.cc), written once for
-// doubles and Ceres jets.
+// Forward kinematics in pieces, written once for doubles and Ceres jets:
+// the same equations as handlift::ForwardKinematics (hand_model.cc), split
+// so that each residual group is differentiated only with respect to the
+// blocks it depends on (a finger's joints do not move with another finger).
+
+// R_hand h + o.
 template <typename T>
-void ModelJoints(const ModelConstants& m, const T* aa, const T* wrist, const T* thumb,
-                 const T* const* finger, std::array<V3<T>, kNumJoints>* out) {
+V3<T> ToCamera(const T* aa, const T* wrist, const V3<T>& h) {
+  const T point[3] = {h.x(), h.y(), h.z()};
+  T rotated[3];
+  ceres::AngleAxisRotatePoint(aa, point, rotated);
+  return V3<T>(rotated[0] + wrist[0], rotated[1] + wrist[1], rotated[2] + wrist[2]);
+}
+
+// Eq. (1): the chain of finger f from its base in its plane (direction,
+// normal), hand frame; out[k] is ChainJoint(f, k + 1).
+template <typename T>
+void Chain(const HandProfile& p, int f, const V3<T>& base, const V3<T>& direction,
+           const V3<T>& normal, const T* theta, V3<T>* out) {
+  using std::cos;
+  using std::sin;
+  T phi(0), a(0), b(0);
+  for (int k = 0; k < NumBones(f); ++k) {
+    phi += theta[k];
+    a += T(p.bone_length[f][k]) * cos(phi);
+    b += T(p.bone_length[f][k]) * sin(phi);
+    out[k] = base + direction * a + normal * b;
+  }
+}
+
+// Fingers 1..4, hand frame: block = (gamma, theta...).
+template <typename T>
+void FingerHand(const ModelConstants& m, int f, const T* block, V3<T>* chain) {
+  const V3<T> normal(T(0), T(0), T(1));
+  const V3<T> direction = Rotate<T>(normal, block[0], m.rest_direction[f].cast<T>());
+  Chain<T>(m.profile, f, m.palm.points[f].cast<T>(), direction, normal, block + 1, chain);
+}
+
+// The thumb, hand frame: its MCP from (tau, spread), then its chain.
+template <typename T>
+void ThumbHand(const ModelConstants& m, const T* thumb, const T* block, V3<T>* mcp,
+               V3<T>* chain) {
   using std::cos;
   using std::sin;
   using std::sqrt;
   const HandProfile& p = m.profile;
   const PalmShape& palm = m.palm;
-  std::array<V3<T>, kNumJoints>& h = *out;  // hand frame first
-  h[kWrist] = palm.points[0].cast<T>();
-  h[kIndexMcp] = palm.points[1].cast<T>();
-  h[kMiddleMcp] = palm.points[2].cast<T>();
-  h[kRingMcp] = palm.points[3].cast<T>();
-  h[kPinkyMcp] = palm.points[4].cast<T>();
   const T& tau = thumb[0];
   const T& spread = thumb[1];
   const V3<T> u_root = palm.u_root.cast<T>();
   const V3<T> thumb_dir =
       u_root * cos(spread) +
       (palm.radial_root.cast<T>() * cos(tau) + palm.normal_root.cast<T>() * sin(tau)) * sin(spread);
-  h[kThumbCmc] = palm.cmc.cast<T>();
-  h[kThumbMcp] = h[kThumbCmc] + thumb_dir * T(p.kappa_thumb);
-  for (int f = 0; f < kNumFingers; ++f) {
-    V3<T> normal, rest;
-    if (f == kThumb) {
-      V3<T> n_t = thumb_dir.cross(u_root);
-      n_t /= sqrt(n_t.squaredNorm());
-      const V3<T> toward_index = n_t.cross(thumb_dir);
-      const double tilt = p.limits.thumb_plane_tilt;
-      normal = n_t * T(std::cos(tilt)) + toward_index * T(std::sin(tilt));
-      rest = Rotate<T>(normal, T(p.rest_direction[kThumb]), thumb_dir);
-    } else {
-      normal = V3<T>(T(0), T(0), T(1));
-      rest = m.rest_direction[f].cast<T>();
-    }
-    const T* block = finger[f];
-    const V3<T> direction = Rotate<T>(normal, block[0], rest);
-    const V3<T> base = h[BaseJoint(f)];
-    T phi(0), a(0), b(0);
-    for (int k = 0; k < NumBones(f); ++k) {
-      phi += block[1 + k];
-      a += T(p.bone_length[f][k]) * cos(phi);
-      b += T(p.bone_length[f][k]) * sin(phi);
-      h[ChainJoint(f, k + 1)] = base + direction * a + normal * b;
-    }
-  }
-  for (int i = 0; i < kNumJoints; ++i) {
-    T rotated[3];
-    const T point[3] = {h[i].x(), h[i].y(), h[i].z()};
-    ceres::AngleAxisRotatePoint(aa, point, rotated);
-    h[i] = V3<T>(rotated[0] + wrist[0], rotated[1] + wrist[1], rotated[2] + wrist[2]);
-  }
+  *mcp = palm.cmc.cast<T>() + thumb_dir * T(p.kappa_thumb);
+  V3<T> n_t = thumb_dir.cross(u_root);
+  n_t /= sqrt(n_t.squaredNorm());
+  const V3<T> toward_index = n_t.cross(thumb_dir);
+  const double tilt = p.limits.thumb_plane_tilt;
+  const V3<T> normal = n_t * T(std::cos(tilt)) + toward_index * T(std::sin(tilt));
+  const V3<T> rest = Rotate<T>(normal, T(p.rest_direction[kThumb]), thumb_dir);
+  const V3<T> direction = Rotate<T>(normal, block[0], rest);
+  Chain<T>(p, kThumb, *mcp, direction, normal, block + 1, chain);
+}
+
+// All 21 joints, camera frame, right-hand model.
+template <typename T>
+void ModelJoints(const ModelConstants& m, const T* aa, const T* wrist, const T* thumb,
+                 const T* const* finger, std::array<V3<T>, kNumJoints>* out) {
+  std::array<V3<T>, kNumJoints>& h = *out;  // hand frame first
+  h[kWrist] = m.palm.points[0].cast<T>();
+  h[kIndexMcp] = m.palm.points[1].cast<T>();
+  h[kMiddleMcp] = m.palm.points[2].cast<T>();
+  h[kRingMcp] = m.palm.points[3].cast<T>();
+  h[kPinkyMcp] = m.palm.points[4].cast<T>();
+  h[kThumbCmc] = m.palm.cmc.cast<T>();
+  ThumbHand<T>(m, thumb, finger[kThumb], &h[kThumbMcp], &h[kThumbIp]);
+  for (int f = 1; f < kNumFingers; ++f) FingerHand<T>(m, f, finger[f], &h[ChainJoint(f, 1)]);
+  for (int i = 0; i < kNumJoints; ++i) h[i] = ToCamera<T>(aa, wrist, h[i]);
 }
 
 // What the residuals compare with: the used joints' pixels (mirrored for a
@@ -137,24 +163,6 @@ bool ProjectResiduals(const Observed& obs, const std::array<V3<T>, kNumJoints>& 
   }
   return true;
 }
-
-// Reprojection of every used joint; automatic derivatives.
-struct ReprojectionCost {
-  ReprojectionCost(const ModelConstants* m, const Observed* o) : model(m), obs(o) {
-    for (size_t i = 0; i < o->joints.size(); ++i) all.push_back(static_cast<int>(i));
-  }
-  template <typename T>
-  bool operator()(const T* aa, const T* wrist, const T* thumb, const T* f0, const T* f1,
-                  const T* f2, const T* f3, const T* f4, T* residuals) const {
-    const T* fingers[kNumFingers] = {f0, f1, f2, f3, f4};
-    std::array<V3<T>, kNumJoints> joints;
-    ModelJoints<T>(*model, aa, wrist, thumb, fingers, &joints);
-    return ProjectResiduals<T>(*obs, joints, all, residuals);
-  }
-  const ModelConstants* model;
-  const Observed* obs;
-  std::vector<int> all;
-};
 
 // The same residuals through handlift::ForwardKinematics, for numeric
 // differentiation.
@@ -185,37 +193,73 @@ struct NumericReprojectionCost {
   std::vector<int> all;
 };
 
-// Reprojection of the rigid palm joints only (wrist, finger MCPs, CMC when
-// used): the first stage, 6 unknowns.
-struct PalmCost {
-  PalmCost(const ModelConstants* m, const Observed* o) : model(m), obs(o) {
-    for (size_t i = 0; i < o->joints.size(); ++i) {
-      const int j = o->joints[i];
-      if (j == kThumbCmc || std::find(kPalmJoints.begin(), kPalmJoints.end(), j) != kPalmJoints.end()) {
-        palm.push_back(static_cast<int>(i));
-      }
+// Indices into Observed of the used joints among `joints`.
+std::vector<int> Used(const Observed& obs, std::initializer_list<int> joints) {
+  std::vector<int> out;
+  for (size_t i = 0; i < obs.joints.size(); ++i) {
+    if (std::find(joints.begin(), joints.end(), obs.joints[i]) != joints.end()) {
+      out.push_back(static_cast<int>(i));
     }
   }
+  return out;
+}
+
+// Reprojection of the rigid palm joints (wrist, finger MCPs, CMC when used):
+// blocks (R_hand, o). Alone it is the first stage, 6 unknowns.
+struct PalmCost {
+  PalmCost(const ModelConstants* m, const Observed* o)
+      : model(m), obs(o),
+        used(Used(*o, {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp, kThumbCmc})) {}
   template <typename T>
   bool operator()(const T* aa, const T* wrist, T* residuals) const {
-    const std::array<Eigen::Vector3d, 6> hand = {model->palm.points[0], model->palm.points[1],
-                                                 model->palm.points[2], model->palm.points[3],
-                                                 model->palm.points[4], model->palm.cmc};
     std::array<V3<T>, kNumJoints> joints;
-    for (int i = 0; i < 6; ++i) {
-      static constexpr int kJoint[6] = {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp,
-                                        kThumbCmc};
-      const T point[3] = {T(hand[i].x()), T(hand[i].y()), T(hand[i].z())};
-      T rotated[3];
-      ceres::AngleAxisRotatePoint(aa, point, rotated);
-      joints[kJoint[i]] =
-          V3<T>(rotated[0] + wrist[0], rotated[1] + wrist[1], rotated[2] + wrist[2]);
-    }
-    return ProjectResiduals<T>(*obs, joints, palm, residuals);
+    joints[kWrist] = ToCamera<T>(aa, wrist, model->palm.points[0].cast<T>());
+    joints[kIndexMcp] = ToCamera<T>(aa, wrist, model->palm.points[1].cast<T>());
+    joints[kMiddleMcp] = ToCamera<T>(aa, wrist, model->palm.points[2].cast<T>());
+    joints[kRingMcp] = ToCamera<T>(aa, wrist, model->palm.points[3].cast<T>());
+    joints[kPinkyMcp] = ToCamera<T>(aa, wrist, model->palm.points[4].cast<T>());
+    joints[kThumbCmc] = ToCamera<T>(aa, wrist, model->palm.cmc.cast<T>());
+    return ProjectResiduals<T>(*obs, joints, used, residuals);
   }
   const ModelConstants* model;
   const Observed* obs;
-  std::vector<int> palm;
+  std::vector<int> used;
+};
+
+// The thumb's MCP, IP and tip: blocks (R_hand, o, (tau, spread), thumb).
+struct ThumbCost {
+  ThumbCost(const ModelConstants* m, const Observed* o)
+      : model(m), obs(o), used(Used(*o, {kThumbMcp, kThumbIp, kThumbTip})) {}
+  template <typename T>
+  bool operator()(const T* aa, const T* wrist, const T* thumb, const T* block,
+                  T* residuals) const {
+    std::array<V3<T>, kNumJoints> joints;
+    ThumbHand<T>(*model, thumb, block, &joints[kThumbMcp], &joints[kThumbIp]);
+    for (int j = kThumbMcp; j <= kThumbTip; ++j) joints[j] = ToCamera<T>(aa, wrist, joints[j]);
+    return ProjectResiduals<T>(*obs, joints, used, residuals);
+  }
+  const ModelConstants* model;
+  const Observed* obs;
+  std::vector<int> used;
+};
+
+// Finger f's PIP, DIP and tip: blocks (R_hand, o, finger f).
+struct FingerCost {
+  FingerCost(const ModelConstants* m, const Observed* o, int finger)
+      : model(m), obs(o), f(finger),
+        used(Used(*o, {ChainJoint(finger, 1), ChainJoint(finger, 2), ChainJoint(finger, 3)})) {}
+  template <typename T>
+  bool operator()(const T* aa, const T* wrist, const T* block, T* residuals) const {
+    std::array<V3<T>, kNumJoints> joints;
+    const int first = ChainJoint(f, 1);
+    FingerHand<T>(*model, f, block, &joints[first]);
+    for (int j = first; j < first + NumBones(f); ++j) joints[j] = ToCamera<T>(aa, wrist, joints[j]);
+    return ProjectResiduals<T>(*obs, joints, used, residuals);
+  }
+  const ModelConstants* model;
+  const Observed* obs;
+  int f;
+  std::vector<int> used;
 };
 
 // prior_px * (gamma, theta...) of one finger.
@@ -354,7 +398,7 @@ Solved SolvePalm(const ModelConstants& m, const Observed& obs, const Params& sta
   Solved s;
   s.params = start;
   auto* functor = new PalmCost(&m, &obs);
-  const int residuals = 2 * static_cast<int>(functor->palm.size());
+  const int residuals = 2 * static_cast<int>(functor->used.size());
   ceres::Problem problem;
   problem.AddResidualBlock(
       new ceres::AutoDiffCostFunction<PalmCost, ceres::DYNAMIC, kRotationSize, kWristSize>(
@@ -383,26 +427,41 @@ Solved SolveFull(const ModelConstants& m, const Observed& obs, const Params& sta
       p.finger[f][1 + k] = Clamp(p.finger[f][1 + k], l.theta_min[f][k], l.theta_max[f][k]);
     }
   }
-  const int residuals = 2 * static_cast<int>(obs.joints.size());
-  ceres::CostFunction* cost;
-  if (o.numeric_derivatives) {
-    cost = new ceres::NumericDiffCostFunction<NumericReprojectionCost, ceres::CENTRAL,
-                                              ceres::DYNAMIC, kRotationSize, kWristSize,
-                                              kThumbSize, FingerBlockSize(0), FingerBlockSize(1),
-                                              FingerBlockSize(2), FingerBlockSize(3),
-                                              FingerBlockSize(4)>(
-        new NumericReprojectionCost(&m, &obs), ceres::TAKE_OWNERSHIP, residuals);
-  } else {
-    cost = new ceres::AutoDiffCostFunction<ReprojectionCost, ceres::DYNAMIC, kRotationSize,
-                                           kWristSize, kThumbSize, FingerBlockSize(0),
-                                           FingerBlockSize(1), FingerBlockSize(2),
-                                           FingerBlockSize(3), FingerBlockSize(4)>(
-        new ReprojectionCost(&m, &obs), residuals);
-  }
   ceres::Problem problem;
-  std::vector<double*> blocks = {p.rotation.data(), p.wrist.data(), p.thumb.data()};
-  for (int f = 0; f < kNumFingers; ++f) blocks.push_back(p.finger[f].data());
-  problem.AddResidualBlock(cost, nullptr, blocks);
+  if (o.numeric_derivatives) {
+    // One residual block through handlift::ForwardKinematics itself.
+    std::vector<double*> blocks = {p.rotation.data(), p.wrist.data(), p.thumb.data()};
+    for (int f = 0; f < kNumFingers; ++f) blocks.push_back(p.finger[f].data());
+    problem.AddResidualBlock(
+        new ceres::NumericDiffCostFunction<NumericReprojectionCost, ceres::CENTRAL,
+                                           ceres::DYNAMIC, kRotationSize, kWristSize, kThumbSize,
+                                           FingerBlockSize(0), FingerBlockSize(1),
+                                           FingerBlockSize(2), FingerBlockSize(3),
+                                           FingerBlockSize(4)>(
+            new NumericReprojectionCost(&m, &obs), ceres::TAKE_OWNERSHIP,
+            2 * static_cast<int>(obs.joints.size())),
+        nullptr, blocks);
+  } else {
+    auto* palm = new PalmCost(&m, &obs);
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<PalmCost, ceres::DYNAMIC, kRotationSize, kWristSize>(
+            palm, 2 * static_cast<int>(palm->used.size())),
+        nullptr, p.rotation.data(), p.wrist.data());
+    auto* thumb = new ThumbCost(&m, &obs);
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<ThumbCost, ceres::DYNAMIC, kRotationSize, kWristSize,
+                                        kThumbSize, FingerBlockSize(kThumb)>(
+            thumb, 2 * static_cast<int>(thumb->used.size())),
+        nullptr, p.rotation.data(), p.wrist.data(), p.thumb.data(), p.finger[kThumb].data());
+    for (int f = 1; f < kNumFingers; ++f) {
+      auto* finger = new FingerCost(&m, &obs, f);
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<FingerCost, ceres::DYNAMIC, kRotationSize, kWristSize,
+                                          FingerBlockSize(1)>(
+              finger, 2 * static_cast<int>(finger->used.size())),
+          nullptr, p.rotation.data(), p.wrist.data(), p.finger[f].data());
+    }
+  }
   if (o.prior_px > 0) {
     problem.AddResidualBlock(
         new ceres::AutoDiffCostFunction<PriorCost<3>, 3, 3>(new PriorCost<3>(o.prior_px)), nullptr,
@@ -432,6 +491,96 @@ Solved SolveFull(const ModelConstants& m, const Observed& obs, const Params& sta
   return s;
 }
 
+// Starts the thumb and every finger from the palm pose `p`: each digit on
+// its own (the palm held), from finger_starts evenly spread bends (all its
+// joints at the same fraction of their range; the first is initial_theta),
+// keeping the lowest cost. Fingers are independent given the palm, so this
+// is a cheap multi-start that keeps the joint solve out of the local minima
+// a curled finger has when started straight. Returns the iterations spent.
+int InitialiseFingers(const ModelConstants& m, const Observed& obs, const CeresLifterOptions& o,
+                      const ceres::Solver::Options& options, Params* p) {
+  const HandProfile& profile = m.profile;
+  const ModelLimits& l = profile.limits;
+  int iterations = 0;
+  // Only a start: the joint solve refines it.
+  ceres::Solver::Options init = options;
+  init.max_num_iterations = std::min(options.max_num_iterations, kFingerInitIterations);
+  p->thumb = {Clamp(profile.thumb_rest_tau, l.tau_min, l.tau_max),
+              Clamp(profile.thumb_rest_spread, l.thumb_spread_min, l.thumb_spread_max)};
+  for (int f = 0; f < kNumFingers; ++f) {
+    double best_cost = std::numeric_limits<double>::infinity();
+    std::array<double, 4> best_block{};
+    std::array<double, kThumbSize> best_thumb = p->thumb;
+    for (int start = 0; start < o.finger_starts; ++start) {
+      std::array<double, 4> block{};
+      std::array<double, kThumbSize> thumb = p->thumb;
+      block[0] = Clamp(0.0, l.gamma_min, l.gamma_max);
+      for (int k = 0; k < NumBones(f); ++k) {
+        const double lo = l.theta_min[f][k], hi = l.theta_max[f][k];
+        const double frac = o.finger_starts == 1 ? 0.0 : (0.1 + 0.7 * start / (o.finger_starts - 1));
+        block[1 + k] = Clamp(start == 0 ? o.initial_theta : lo + frac * (hi - lo), lo, hi);
+      }
+      Params q = *p;
+      ceres::Problem problem;
+      if (f == kThumb) {
+        auto* cost = new ThumbCost(&m, &obs);
+        problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<ThumbCost, ceres::DYNAMIC, kRotationSize, kWristSize,
+                                            kThumbSize, FingerBlockSize(kThumb)>(
+                cost, 2 * static_cast<int>(cost->used.size())),
+            nullptr, q.rotation.data(), q.wrist.data(), thumb.data(), block.data());
+        problem.SetParameterLowerBound(thumb.data(), 0, l.tau_min);
+        problem.SetParameterUpperBound(thumb.data(), 0, l.tau_max);
+        problem.SetParameterLowerBound(thumb.data(), 1, l.thumb_spread_min);
+        problem.SetParameterUpperBound(thumb.data(), 1, l.thumb_spread_max);
+      } else {
+        auto* cost = new FingerCost(&m, &obs, f);
+        if (cost->used.empty()) {
+          delete cost;
+          break;
+        }
+        problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<FingerCost, ceres::DYNAMIC, kRotationSize, kWristSize,
+                                            FingerBlockSize(1)>(
+                cost, 2 * static_cast<int>(cost->used.size())),
+            nullptr, q.rotation.data(), q.wrist.data(), block.data());
+      }
+      problem.SetParameterBlockConstant(q.rotation.data());
+      problem.SetParameterBlockConstant(q.wrist.data());
+      if (o.prior_px > 0 && f == kThumb) {
+        problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<PriorCost<3>, 3, 3>(new PriorCost<3>(o.prior_px)),
+            nullptr, block.data());
+      } else if (o.prior_px > 0) {
+        problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<PriorCost<4>, 4, 4>(new PriorCost<4>(o.prior_px)),
+            nullptr, block.data());
+      }
+      problem.SetParameterLowerBound(block.data(), 0, l.gamma_min);
+      problem.SetParameterUpperBound(block.data(), 0, l.gamma_max);
+      for (int k = 0; k < NumBones(f); ++k) {
+        problem.SetParameterLowerBound(block.data(), 1 + k, l.theta_min[f][k]);
+        problem.SetParameterUpperBound(block.data(), 1 + k, l.theta_max[f][k]);
+      }
+      ceres::Solver::Summary summary;
+      ceres::Solve(init, &problem, &summary);
+      iterations += static_cast<int>(summary.iterations.size());
+      if (summary.IsSolutionUsable() && summary.final_cost < best_cost) {
+        best_cost = summary.final_cost;
+        best_block = block;
+        best_thumb = thumb;
+      }
+    }
+    if (std::isfinite(best_cost)) {
+      p->finger[f] = best_block;
+      if (f == kThumb) p->thumb = best_thumb;
+    } else {
+      p->finger[f] = {0, o.initial_theta, o.initial_theta, o.initial_theta};
+    }
+  }
+  return iterations;
+}
+
 bool AtBound(double v, double lo, double hi) {
   constexpr double kEps = 1e-7;
   return v <= lo + kEps || v >= hi - kEps;
@@ -452,6 +601,10 @@ absl::StatusOr<CeresLifter> CeresLifter::Create(std::shared_ptr<const HandProfil
   }
   if (options.max_iterations < 1) {
     return absl::InvalidArgumentError("max_iterations: must be >= 1");
+  }
+  if (options.finger_starts < 1 || options.finger_starts > 8) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("finger_starts: must be in 1..8, got ", options.finger_starts));
   }
   if (!std::isfinite(options.initial_theta)) {
     return absl::InvalidArgumentError("initial_theta: must be finite");
@@ -527,10 +680,7 @@ absl::StatusOr<LiftResult> CeresLifter::Lift(const Keypoints2D& keypoints,
             [](const Solved& a, const Solved& b) { return a.cost < b.cost; });
   for (size_t i = 0; i < palms.size() && static_cast<int>(i) < options_.full_starts; ++i) {
     Params p = palms[i].params;
-    p.thumb = {profile_->thumb_rest_tau, profile_->thumb_rest_spread};
-    for (int f = 0; f < kNumFingers; ++f) {
-      p.finger[f] = {0, options_.initial_theta, options_.initial_theta, options_.initial_theta};
-    }
+    iterations += InitialiseFingers(model, obs, options_, solver, &p);
     starts.push_back(p);
   }
 

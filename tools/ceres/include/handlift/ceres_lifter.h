@@ -15,15 +15,18 @@
 //
 // Initialisation (never from Fast Lifting's answer): the weak-perspective
 // pose of the planar palm (wrist and the four finger MCPs), whose two mirror
-// solutions are each refined by a palm-only Ceres solve; the full problem is
-// then solved from each palm candidate (`full_starts` of them, best palm
-// first) with the fingers relaxed (every theta = initial_theta, gamma = 0)
-// and the thumb at the profile's rest pose, and the lowest final cost wins.
-// A warm start, if given, is one more candidate (tried first).
+// solutions are each refined by a palm-only Ceres solve. On each palm
+// candidate (`full_starts` of them, best palm first) every digit is then
+// fitted on its own with the palm held, from `finger_starts` bends (gamma 0,
+// the thumb triangle at the profile's rest pose), keeping each digit's best;
+// the full problem is solved from there, and the lowest final cost wins. A
+// warm start, if given, is one more candidate (tried first, as is).
 //
 // Derivatives: by default automatic differentiation through a templated
 // copy of the model's forward kinematics (ceres_lifter.cc; a test checks it
-// against handlift::ForwardKinematics to 1e-12 m). With
+// against handlift::ForwardKinematics to 1e-12 m), as one residual block per
+// part (palm, thumb, each finger) so that each is differentiated only by
+// the blocks it depends on. With
 // `numeric_derivatives` the residuals call handlift::ForwardKinematics itself
 // and Ceres differentiates them numerically (central differences) — slower,
 // kept as a cross-check.
@@ -48,13 +51,18 @@ struct CeresLifterOptions {
   double prior_px = 0.5;
   // How many palm candidates the full problem is solved from (1 or 2).
   int full_starts = 2;
-  // Initial bend of every finger joint, radians (clamped into the limits).
+  // Starts per digit in the finger initialisation (1..8): the first bends
+  // every joint by initial_theta radians, the others by evenly spread
+  // fractions of each joint's range.
+  int finger_starts = 3;
   double initial_theta = 0.3;
-  // Levenberg-Marquardt caps and tolerances (Ceres Solver::Options).
+  // Levenberg-Marquardt cap per solve and tolerances (Ceres'
+  // Solver::Options defaults; a tighter function tolerance costs ~30% more
+  // iterations for no measurable accuracy on STB).
   int max_iterations = 100;
-  double function_tolerance = 1e-10;
-  double gradient_tolerance = 1e-12;
-  double parameter_tolerance = 1e-10;
+  double function_tolerance = 1e-6;
+  double gradient_tolerance = 1e-10;
+  double parameter_tolerance = 1e-8;
   // Numeric (central-difference) derivatives through
   // handlift::ForwardKinematics instead of automatic ones.
   bool numeric_derivatives = false;
