@@ -115,14 +115,14 @@ inline double ChainPrior(const Chain& c, double prior_w, double gamma, const dou
 // given start (usually the LUT's answer).
 template <class Model>
 void RefineChain(const Chain& c, const Model& model, double prior_w, const double* center,
-                 double* gamma, double* theta) {
+                 double* gamma, double* theta, int max_iterations = 4) {
   const int nb = c.num_bones;
   auto total = [&](double g, const double* th) {
     return ChainReproj(c, model, g, th, nullptr) + ChainPrior(c, prior_w, g, th, center);
   };
   double cost = total(*gamma, theta);
   double mu = 1e-3;
-  for (int it = 0; it < 4; ++it) {
+  for (int it = 0; it < max_iterations; ++it) {
     Eigen::Matrix4d h = Eigen::Matrix4d::Zero();
     Eigen::Vector4d g = Eigen::Vector4d::Zero();
     const Eigen::Vector3d v = c.Direction(*gamma);

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <Eigen/SVD>
 
 #include "absl/strings/str_cat.h"
@@ -172,7 +173,11 @@ class FrameSolver {
       tilt_w_ = options_.tilt_prior * sigma;
       std::vector<PalmSolution> refit;
       refit.swap(candidates);
-      for (const PalmSolution& c : refit) add(RefinePalm(c.rotation, c.wrist));
+      for (const PalmSolution& c : refit) {
+        PalmSolution again = RefinePalm(c.rotation, c.wrist, 4);
+        again.iterations += c.iterations;
+        add(again);
+      }
     }
 
     HandSolution best;
@@ -210,7 +215,8 @@ class FrameSolver {
 
  private:
   static constexpr double kTemporalPxPerRad = 5.0;
-  static constexpr int kJointIterations = 4;
+  static constexpr int kJointIterations = 3;
+  static constexpr int kJointParams = 28;
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
 
   // Scaled-orthographic pose of the planar palm: the two mirror solutions
@@ -303,13 +309,14 @@ class FrameSolver {
   }
 
   // Levenberg-Marquardt on the 6-dof rigid palm.
-  PalmSolution RefinePalm(Eigen::Matrix3d r, Eigen::Vector3d o) const {
+  PalmSolution RefinePalm(Eigen::Matrix3d r, Eigen::Vector3d o, int max_iterations = 0) const {
+    if (max_iterations <= 0) max_iterations = options_.max_iterations;
     PalmSolution s;
     if (!r.allFinite() || !o.allFinite() || o.z() <= kMinDepth) return s;
     double cost = PalmCost(r, o);
     double mu = 1e-3;
     int it = 0;
-    for (; it < options_.max_iterations; ++it) {
+    for (; it < max_iterations; ++it) {
       Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
       const Eigen::Vector3d* pts[6];
@@ -361,8 +368,7 @@ class FrameSolver {
       }
     }
     // Re-orthonormalise against drift.
-    Eigen::JacobiSVD<Eigen::Matrix3d> svd(r, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    r = svd.matrixU() * svd.matrixV().transpose();
+    r = Eigen::Quaterniond(r).normalized().toRotationMatrix();
     s.rotation = r;
     s.wrist = o;
     s.cost = PalmCost(r, o);
@@ -441,7 +447,7 @@ class FrameSolver {
     const Eigen::Vector3d& d = obs_.ray[tip];
     const double s0 = d.dot(c.base);
     const double h2 = c.length * c.length - (c.base.squaredNorm() - s0 * s0);
-    constexpr int kSamples = 20;
+    constexpr int kSamples = 14;
     int count = 1;
     double lo = s0, step = 0;
     if (h2 > 0) {
@@ -506,7 +512,8 @@ class FrameSolver {
     PriorCenter(f, center);
     ChainSolution s;
     SearchTipDepth(c, center, &s.gamma, s.theta.data());
-    internal::RefineChain(c, model_, prior_w_, center, &s.gamma, s.theta.data());
+    // Two steps suffice here: the joint refinement finishes the job.
+    internal::RefineChain(c, model_, prior_w_, center, &s.gamma, s.theta.data(), 2);
     s.reproj = internal::ChainReproj(c, model_, s.gamma, s.theta.data(), &s.used);
     s.cost = s.reproj + internal::ChainPrior(c, prior_w_, s.gamma, s.theta.data(), center);
     return s;
@@ -560,14 +567,52 @@ class FrameSolver {
     return options_.use_all_joints;
   }
 
+  // Solves (H + mu diag(H)) x = -g for the joint problem's block-arrow H:
+  // the 8 hand-wide parameters couple to everything, each chain's 4 only to
+  // them. The Schur complement on the hand-wide block costs a few 4 x 4
+  // solves instead of a dense factorisation.
+  static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(
+      const Eigen::Matrix<double, kJointParams, kJointParams>& h,
+      const Eigen::Matrix<double, kJointParams, 1>& g, double mu) {
+    constexpr int kG = 8;
+    auto damp = [mu](auto m) {
+      m.diagonal() += mu * (m.diagonal().array() + 1e-12).matrix();
+      return m;
+    };
+    Eigen::Matrix<double, kG, kG> schur = damp(Eigen::Matrix<double, kG, kG>(h.topLeftCorner<kG, kG>()));
+    Eigen::Matrix<double, kG, 1> rhs = g.head<kG>();
+    Eigen::Matrix<double, 4, kG> inv_bg[kNumFingers];  // H_bb^-1 H_bG
+    Eigen::Vector4d inv_g[kNumFingers];                // H_bb^-1 g_b
+    for (int f = 0; f < kNumFingers; ++f) {
+      const int o = kG + 4 * f;
+      const Eigen::Matrix4d hbb = damp(Eigen::Matrix4d(h.block<4, 4>(o, o)));
+      const Eigen::Matrix<double, 4, kG> hbg = h.block<4, kG>(o, 0);
+      // Damped, hence positive definite: the closed-form 4 x 4 inverse is
+      // safe and far cheaper than a general factorisation.
+      const Eigen::Matrix4d inv = hbb.inverse();
+      inv_bg[f] = inv.lazyProduct(hbg);
+      inv_g[f] = inv.lazyProduct(g.segment<4>(o));
+      schur -= hbg.transpose().lazyProduct(inv_bg[f]);
+      rhs -= hbg.transpose().lazyProduct(inv_g[f]);
+    }
+    Eigen::Matrix<double, kJointParams, 1> x;
+    x.head<kG>() = -schur.llt().solve(rhs);
+    for (int f = 0; f < kNumFingers; ++f) {
+      x.segment<4>(kG + 4 * f) = -(inv_g[f] + inv_bg[f].lazyProduct(x.head<kG>()));
+    }
+    return x;
+  }
+
   // Algorithm 1's coupling, done as one least-squares problem: the rotation
   // R_hand is fitted to every joint (step 5 fits it to X and F), not only
   // to the palm, so the fingers' bounded planes steady the palm under
   // noise. Levenberg-Marquardt over all 27 pose parameters from the
   // decomposed solution; bounds by projection.
   void RefineJointly(HandSolution* sol) const {
-    constexpr int kN = 27;  // omega(3) t(3) tau spread, then gamma+theta per finger
-    auto offset = [](int f) { return f == kThumb ? 8 : 11 + 4 * (f - 1); };
+    // omega(3) t(3) tau spread, then (gamma, theta_1..3) per finger; the
+    // thumb's fourth slot is unused, so every chain block is 4 x 4.
+    constexpr int kN = kJointParams;
+    auto offset = [](int f) { return 8 + 4 * f; };
     HandPose pose = sol->pose;
     double cost = TotalCost(pose, nullptr, nullptr);
     double mu = 1e-3;
@@ -673,10 +718,9 @@ class FrameSolver {
       }
       bool accepted = false;
       double max_step = 0;
+      h(11, 11) = 1;  // the thumb's unused slot
       for (int tries = 0; tries < 3 && !accepted; ++tries) {
-        Eigen::Matrix<double, kN, kN> hd = h;
-        for (int k = 0; k < kN; ++k) hd(k, k) += mu * (h(k, k) + 1e-12);
-        const Eigen::Matrix<double, kN, 1> step = -hd.ldlt().solve(g);
+        const Eigen::Matrix<double, kN, 1> step = SolveBlockArrow(h, g, mu);
         if (!step.allFinite()) break;
         HandPose cand = pose;
         cand.hand_rotation = ExpSO3(step.segment<3>(0)) * pose.hand_rotation;
