@@ -1,0 +1,351 @@
+#include "handlift/core/lifter.h"
+
+#include <cmath>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "handlift/core/skeleton_fit.h"
+#include "handlift/core/synth.h"
+#include "test_util.h"
+
+namespace handlift {
+namespace {
+
+using testing::Auc;
+using testing::Project;
+
+SynthSequence Sequence(uint64_t seed, Handedness hand = Handedness::kRight,
+                       SynthCamera cam = SynthCamera::kEgocentric, int frames = 120) {
+  SynthOptions o;
+  o.seed = seed;
+  o.frames = frames;
+  o.handedness = hand;
+  o.camera = cam;
+  auto s = MakeSequence(o);
+  EXPECT_TRUE(s.ok()) << s.status();
+  return *std::move(s);
+}
+
+Lifter MakeLifter(const HandProfile& p, LiftOptions o = {}) {
+  auto l = Lifter::Create(std::make_shared<const HandProfile>(p), o);
+  EXPECT_TRUE(l.ok()) << l.status();
+  return *std::move(l);
+}
+
+// Every bone of a result has the profile's length and every angle is within
+// the limits: the skeleton compliance the lifter promises for any input.
+void ExpectCompliant(const HandProfile& p, const LiftResult& r) {
+  EXPECT_TRUE(WithinLimits(p, r.pose, 1e-9));
+  const Joints3& j = r.joints;
+  EXPECT_NEAR((j[kIndexMcp] - j[kWrist]).norm(), p.kappa_index, 1e-8);
+  EXPECT_NEAR((j[kPinkyMcp] - j[kWrist]).norm(), p.kappa_little, 1e-8);
+  EXPECT_NEAR((j[kThumbMcp] - j[kThumbCmc]).norm(), p.kappa_thumb, 1e-8);
+  for (int f = 0; f < kNumFingers; ++f) {
+    Eigen::Vector3d prev = j[BaseJoint(f)];
+    for (int k = 1; k <= NumBones(f); ++k) {
+      EXPECT_NEAR((j[ChainJoint(f, k)] - prev).norm(), p.bone_length[f][k - 1], 1e-8);
+      prev = j[ChainJoint(f, k)];
+    }
+  }
+}
+
+TEST(LifterTest, ExactInputOfAllJointsRoundTripsWithinOneMillimetre) {
+  for (uint64_t seed : {1, 2, 3}) {
+    const SynthSequence s = Sequence(seed);
+    const Lifter lifter = MakeLifter(s.profile);
+    for (size_t n = 0; n < s.joints.size(); n += 3) {
+      auto r = lifter.Lift(Project(s.camera, s.joints[n], kAllJointsMask), s.camera);
+      ASSERT_TRUE(r.ok()) << r.status();
+      if (r->flags & 0xffffu) continue;  // an ambiguous case of §2.4
+      for (int j = 0; j < kNumJoints; ++j) {
+        EXPECT_LT((r->joints[j] - s.joints[n][j]).norm(), 1e-3)
+            << "seed " << seed << " frame " << n << " joint " << JointName(j);
+      }
+      EXPECT_LT(r->residual_px, 0.1);
+    }
+  }
+}
+
+TEST(LifterTest, ExactInputOfTheElevenLiftsThePalmWithinOneMillimetre) {
+  // With 11 keypoints the fingers' middle joints are not determined, but
+  // the palm (a rigid body seen in 5 points) is.
+  const SynthSequence s = Sequence(4);
+  const Lifter lifter = MakeLifter(s.profile);
+  int checked = 0;
+  for (size_t n = 0; n < s.joints.size(); n += 2) {
+    auto r = lifter.Lift(Project(s.camera, s.joints[n], RequiredJointsMask()), s.camera);
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (r->flags & (kPalmCollapsed | kPalmFlipAmbiguous | kWristRayInCirclePlane)) continue;
+    ++checked;
+    for (int j : {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp, kThumbCmc}) {
+      EXPECT_LT((r->joints[j] - s.joints[n][j]).norm(), 1e-3) << "frame " << n << " " << JointName(j);
+    }
+    // The tips reproject onto the input.
+    for (int f = 0; f < kNumFingers; ++f) {
+      EXPECT_LT((s.camera.Project(r->joints[TipJoint(f)]) - s.camera.Project(s.joints[n][TipJoint(f)])).norm(),
+                1.0);
+    }
+  }
+  EXPECT_GT(checked, 30);
+}
+
+TEST(LifterTest, AllJointsAreAtLeastAsAccurateAsEleven) {
+  std::mt19937 rng(9);
+  std::vector<double> e11, e21;
+  for (uint64_t seed : {5, 6}) {
+    const SynthSequence s = Sequence(seed);
+    const Lifter lifter = MakeLifter(s.profile);
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      auto r11 = lifter.Lift(Project(s.camera, s.joints[n], RequiredJointsMask(), 2.0, &rng), s.camera);
+      auto r21 = lifter.Lift(Project(s.camera, s.joints[n], kAllJointsMask, 2.0, &rng), s.camera);
+      ASSERT_TRUE(r11.ok() && r21.ok());
+      for (int j = 1; j < kNumJoints; ++j) {
+        e11.push_back(1000 * (r11->joints[j] - r11->joints[0] - (s.joints[n][j] - s.joints[n][0])).norm());
+        e21.push_back(1000 * (r21->joints[j] - r21->joints[0] - (s.joints[n][j] - s.joints[n][0])).norm());
+      }
+    }
+  }
+  EXPECT_GE(Auc(e21), Auc(e11));
+  EXPECT_GT(Auc(e21), 0.9);
+}
+
+TEST(LifterTest, LeftHandsLiftLikeMirroredRightHands) {
+  const SynthSequence right = Sequence(8, Handedness::kRight, SynthCamera::kFrontal, 40);
+  const SynthSequence left = Sequence(8, Handedness::kLeft, SynthCamera::kFrontal, 40);
+  ASSERT_EQ(left.profile.handedness, Handedness::kLeft);
+  const Lifter lr = MakeLifter(right.profile);
+  const Lifter ll = MakeLifter(left.profile);
+  for (size_t n = 0; n < left.joints.size(); n += 4) {
+    auto a = lr.Lift(Project(right.camera, right.joints[n], kAllJointsMask), right.camera);
+    auto b = ll.Lift(Project(left.camera, left.joints[n], kAllJointsMask), left.camera);
+    ASSERT_TRUE(a.ok() && b.ok());
+    for (int j = 0; j < kNumJoints; ++j) {
+      if ((b->flags & 0xffffu) == 0) {
+        EXPECT_LT((b->joints[j] - left.joints[n][j]).norm(), 1e-3) << JointName(j);
+      }
+      EXPECT_LT((MirrorX(a->joints[j]) - b->joints[j]).norm(), 1e-6);
+    }
+    EXPECT_EQ(a->flags, b->flags);
+    EXPECT_NEAR(b->hand_rotation.determinant(), 1.0, 1e-9);
+  }
+}
+
+TEST(LifterTest, OutputIsCompliantForNoisyRandomAndGarbageInput) {
+  const SynthSequence s = Sequence(10, Handedness::kRight, SynthCamera::kEgocentric, 60);
+  const Lifter lifter = MakeLifter(s.profile);
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> anywhere(-2000, 2000);
+  std::vector<LiftResult> results;
+  int errors = 0;
+  for (size_t n = 0; n < s.joints.size(); ++n) {
+    // Noisy real poses, wild noise, keypoints anywhere, and degenerate frames.
+    std::vector<Keypoints2D> inputs = {Project(s.camera, s.joints[n], kAllJointsMask, 5.0, &rng),
+                                       Project(s.camera, s.joints[n], RequiredJointsMask(), 40.0, &rng)};
+    Keypoints2D random, collapsed;
+    for (int j = 0; j < kNumJoints; ++j) {
+      random.Set(j, Eigen::Vector2d(anywhere(rng), anywhere(rng)));
+      collapsed.Set(j, Eigen::Vector2d(320, 240));
+    }
+    inputs.push_back(random);
+    inputs.push_back(collapsed);
+    for (const Keypoints2D& k : inputs) {
+      auto r = lifter.Lift(k, s.camera);
+      if (!r.ok()) {
+        ++errors;
+        EXPECT_FALSE(r.status().message().empty());
+        continue;
+      }
+      ExpectCompliant(s.profile, *r);
+      EXPECT_TRUE(std::isfinite(r->residual_px));
+      results.push_back(*r);
+    }
+  }
+  EXPECT_GT(results.size(), 2 * s.joints.size());
+  // One length per bone across all frames of the lift: spread <= 0.01 mm.
+  for (int f = 0; f < kNumFingers; ++f) {
+    for (int k = 1; k <= NumBones(f); ++k) {
+      double lo = 1e9, hi = -1e9;
+      for (const LiftResult& r : results) {
+        const Eigen::Vector3d from = k == 1 ? r.joints[BaseJoint(f)] : r.joints[ChainJoint(f, k - 1)];
+        const double l = (r.joints[ChainJoint(f, k)] - from).norm();
+        lo = std::min(lo, l);
+        hi = std::max(hi, l);
+      }
+      EXPECT_LT(hi - lo, 1e-5) << "finger " << f << " bone " << k;
+    }
+  }
+}
+
+TEST(LifterTest, BadInputGetsAClearError) {
+  const HandProfile p = HandProfile::DefaultAdult();
+  const Lifter lifter = MakeLifter(p);
+  const SynthSequence s = Sequence(11, Handedness::kRight, SynthCamera::kEgocentric, 5);
+  Keypoints2D k = Project(s.camera, s.joints[0], kAllJointsMask);
+  Keypoints2D missing = k;
+  missing.present &= ~(1u << kRingTip);
+  auto r = lifter.Lift(missing, s.camera);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("ring_tip"), std::string::npos);
+  Keypoints2D nan = k;
+  nan.px[kIndexPip].x() = std::nan("");
+  r = lifter.Lift(nan, s.camera);
+  EXPECT_NE(r.status().message().find("index_pip"), std::string::npos);
+  Keypoints2D conf = k;
+  conf.confidence[kWrist] = 2.0f;
+  r = lifter.Lift(conf, s.camera);
+  EXPECT_NE(r.status().message().find("confidence"), std::string::npos);
+  CameraIntrinsics cam = s.camera;
+  cam.fx = 0;
+  r = lifter.Lift(k, cam);
+  EXPECT_NE(r.status().message().find("fx"), std::string::npos);
+  HandProfile bad = p;
+  bad.kappa_little = -1;
+  EXPECT_FALSE(Lifter::Create(std::make_shared<const HandProfile>(bad)).ok());
+  EXPECT_FALSE(Lifter::Create(nullptr).ok());
+}
+
+TEST(LifterTest, MissingOptionalJointsAndLowConfidenceAreFine) {
+  const SynthSequence s = Sequence(12, Handedness::kRight, SynthCamera::kFrontal, 30);
+  const Lifter lifter = MakeLifter(s.profile);
+  for (size_t n = 0; n < s.joints.size(); n += 5) {
+    Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask);
+    k.present &= ~((1u << kIndexDip) | (1u << kThumbCmc));
+    k.confidence[kMiddlePip] = 0.05f;
+    auto r = lifter.Lift(k, s.camera);
+    ASSERT_TRUE(r.ok());
+    ExpectCompliant(s.profile, *r);
+  }
+}
+
+TEST(SequenceLifterTest, WarmStartTracksAndStaysCompliant) {
+  const SynthSequence s = Sequence(13);
+  SequenceLifter seq(MakeLifter(s.profile));
+  std::mt19937 rng(2);
+  std::vector<double> errors;
+  for (size_t n = 0; n < s.joints.size(); ++n) {
+    auto r = seq.Lift(Project(s.camera, s.joints[n], RequiredJointsMask(), 2.0, &rng), s.camera);
+    ASSERT_TRUE(r.ok());
+    ExpectCompliant(s.profile, *r);
+    for (int j = 1; j < kNumJoints; ++j) {
+      errors.push_back(1000 * (r->joints[j] - r->joints[0] - (s.joints[n][j] - s.joints[n][0])).norm());
+    }
+  }
+  EXPECT_GT(Auc(errors), 0.85);
+}
+
+TEST(SkeletonFitterTest, ExactAndNoisy3D) {
+  const SynthSequence s = Sequence(14, Handedness::kLeft, SynthCamera::kFrontal, 60);
+  auto fitter = SkeletonFitter::Create(std::make_shared<const HandProfile>(s.profile));
+  ASSERT_TRUE(fitter.ok());
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0, 0.004);
+  double noisy_in = 0, noisy_out = 0;
+  for (size_t n = 0; n < s.joints.size(); ++n) {
+    Keypoints3D exact, noisy;
+    for (int j = 0; j < kNumJoints; ++j) {
+      exact.Set(j, s.joints[n][j]);
+      noisy.Set(j, s.joints[n][j] + Eigen::Vector3d(noise(rng), noise(rng), noise(rng)));
+    }
+    auto r = fitter->Fit(exact);
+    ASSERT_TRUE(r.ok());
+    for (int j = 0; j < kNumJoints; ++j) EXPECT_LT((r->joints[j] - s.joints[n][j]).norm(), 1e-3);
+    auto d = fitter->Fit(noisy);
+    ASSERT_TRUE(d.ok());
+    ExpectCompliant(s.profile, *d);
+    for (int j = 0; j < kNumJoints; ++j) {
+      noisy_in += (noisy.xyz[j] - s.joints[n][j]).squaredNorm();
+      noisy_out += (d->joints[j] - s.joints[n][j]).squaredNorm();
+    }
+  }
+  // Denoising: the compliant fit is closer to the truth than its input.
+  EXPECT_LT(noisy_out, 0.6 * noisy_in);
+}
+
+TEST(CalibrateFrom3DTest, RecoversASyntheticUser) {
+  const SynthSequence s = Sequence(15, Handedness::kLeft, SynthCamera::kEgocentric, 200);
+  std::vector<Keypoints3D> frames(s.joints.size());
+  for (size_t n = 0; n < s.joints.size(); ++n)
+    for (int j = 0; j < kNumJoints; ++j) frames[n].Set(j, s.joints[n][j]);
+  CalibrationFrom3DReport report;
+  auto p = CalibrateFrom3D(frames, Handedness::kLeft, HandProfile::DefaultAdult(Handedness::kLeft), &report);
+  ASSERT_TRUE(p.ok()) << p.status();
+  EXPECT_EQ(p->handedness, Handedness::kLeft);
+  EXPECT_NEAR(p->kappa_index, s.profile.kappa_index, 1e-6);
+  EXPECT_NEAR(p->kappa_little, s.profile.kappa_little, 1e-6);
+  EXPECT_NEAR(p->kappa_thumb, s.profile.kappa_thumb, 1e-6);
+  EXPECT_NEAR(p->palm_angle, s.profile.palm_angle, 1e-6);
+  EXPECT_NEAR(p->lambda, s.profile.lambda, 1e-6);
+  EXPECT_LT((p->thumb_cmc - s.profile.thumb_cmc).norm(), 1e-6);
+  for (int f = 0; f < kNumFingers; ++f)
+    for (int k = 0; k < NumBones(f); ++k) EXPECT_NEAR(p->bone_length[f][k], s.profile.bone_length[f][k], 1e-6);
+  EXPECT_EQ(report.frames_used, 200);
+  EXPECT_LT(report.rms_fit_error_m, 1e-3);
+  EXPECT_FALSE(CalibrateFrom3D({}, Handedness::kLeft, HandProfile::DefaultAdult()).ok());
+}
+
+// The paper's Table 1 protocol on the shared STB sequence (left hand, joint 0
+// is the palm centre): profile from the ground truth (FL^a), 11 keypoints.
+class StbTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const std::string dir = std::string(HANDLIFT_SHARED_DIR) + "/data/stb_b1counting";
+    std::ifstream in(dir + "/joints3d.csv");
+    if (!in) GTEST_SKIP() << "../shared/data/stb_b1counting is absent: STB accuracy not checked";
+    std::string line;
+    std::getline(in, line);
+    while (std::getline(in, line)) {
+      int f, j;
+      double x, y, z;
+      char c;
+      std::istringstream ss(line);
+      ss >> f >> c >> j >> c >> x >> c >> y >> c >> z;
+      if (f >= static_cast<int>(frames_.size())) frames_.resize(f + 1);
+      frames_[f].Set(j, Eigen::Vector3d(x, y, z) / 1000.0);
+    }
+    // camera.json of the sequence (checked by the io tests; fixed here).
+    camera_ = {822.79041, 822.79041, 318.47345, 250.31296, 640, 480};
+    auto p = CalibrateFrom3D(frames_, Handedness::kLeft, HandProfile::DefaultAdult(Handedness::kLeft));
+    ASSERT_TRUE(p.ok()) << p.status();
+    profile_ = *p;
+  }
+
+  std::pair<double, double> Evaluate(double sigma, JointMask mask) {
+    const Lifter lifter = MakeLifter(profile_);
+    std::mt19937 rng(42);
+    std::vector<double> aligned, unaligned;
+    for (const Keypoints3D& k : frames_) {
+      auto r = lifter.Lift(Project(camera_, k.xyz, mask, sigma, &rng), camera_);
+      EXPECT_TRUE(r.ok());
+      if (!r.ok()) continue;
+      const Eigen::Vector3d shift = k.xyz[0] - r->joints[0];
+      for (int j = 1; j < kNumJoints; ++j) {
+        unaligned.push_back(1000 * (r->joints[j] - k.xyz[j]).norm());
+        aligned.push_back(1000 * (r->joints[j] + shift - k.xyz[j]).norm());
+      }
+    }
+    return {Auc(aligned), Auc(unaligned)};
+  }
+
+  std::vector<Keypoints3D> frames_;
+  CameraIntrinsics camera_;
+  HandProfile profile_;
+};
+
+TEST_F(StbTest, MeetsThePapersTable1WithElevenKeypoints) {
+  const auto [a0, u0] = Evaluate(0, RequiredJointsMask());
+  EXPECT_GE(a0, 0.96);
+  EXPECT_GE(u0, 0.93);
+  EXPECT_GE(Evaluate(3, RequiredJointsMask()).first, 0.92);
+  EXPECT_GE(Evaluate(5, RequiredJointsMask()).first, 0.88);
+}
+
+TEST_F(StbTest, AllJointsDoBetter) {
+  EXPECT_GT(Evaluate(0, kAllJointsMask).first, Evaluate(0, RequiredJointsMask()).first);
+  EXPECT_GT(Evaluate(3, kAllJointsMask).first, Evaluate(3, RequiredJointsMask()).first);
+}
+
+}  // namespace
+}  // namespace handlift
