@@ -1,3 +1,11 @@
 # Tests of bench/ and its reference lifter: the Ceres lifter (tools/ceres)
 # and a short handlift-loadgen smoke run against a spawned handlift-server.
 handlift_add_test(ceres_lifter_test SOURCES ceres_lifter_test.cc LIBS handlift_ceres handlift_core)
+# server/ is configured before tests/, bench/ after (its library is resolved
+# at generate time).
+if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH AND TARGET handlift-server)
+  handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib)
+  target_compile_definitions(loadgen_smoke_test PRIVATE
+                             HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>")
+  add_dependencies(loadgen_smoke_test handlift-server)
+endif()

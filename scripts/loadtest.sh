@@ -1,0 +1,132 @@
+#!/usr/bin/env bash
+# Load test of handlift-server against its own echo baseline, in one run:
+# for each scenario, starts handlift-server --echo (the same gRPC service and
+# messages, answered without lifting) on 127.0.0.1, runs handlift-loadgen
+# against it, stops it; then starts handlift-server normally, runs the same
+# load with the echo report as the baseline, stops it; and prints
+# service / echo for throughput and latency. Servers listen on 127.0.0.1 only
+# (ephemeral ports) with a memory store; every step is bounded in time.
+#
+# Usage: scripts/loadtest.sh [--scenario open|closed|all] [--quick] [--out DIR]
+#   open    200 sessions x 60 Hz, open loop, 60 s measured after every session
+#           has calibrated (acceptance 1: 0 errors, p99 <= 1.5 x echo p99)
+#   closed  256 sessions, closed loop, 1 frame in flight each, 30 s measured
+#           (acceptance 2: service frames/s >= 0.6 x echo frames/s)
+#   --quick  10 s windows (a check of the script, not a measurement)
+# Environment: HANDLIFT_BUILD_DIR (default <repo>/build) holds
+#   server/handlift-server and bench/handlift-loadgen; LOADTEST_OPEN_SESSIONS,
+#   LOADTEST_RATE, LOADTEST_OPEN_DURATION, LOADTEST_CLOSED_SESSIONS,
+#   LOADTEST_WINDOW, LOADTEST_CLOSED_DURATION, LOADTEST_WORKERS (server
+#   --workers, default 0 = one per core) override the scenario.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+build=${HANDLIFT_BUILD_DIR:-$root/build}
+server_bin=$build/server/handlift-server
+loadgen_bin=$build/bench/handlift-loadgen
+scenario=all
+quick=0
+out=$root/loadtest-out
+while (($#)); do
+  case "$1" in
+    --scenario) scenario=${2:?}; shift 2 ;;
+    --quick) quick=1; shift ;;
+    --out) out=${2:?}; shift 2 ;;
+    -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+case "$scenario" in open|closed|all) ;; *) echo "loadtest: --scenario open|closed|all" >&2; exit 2 ;; esac
+for b in "$server_bin" "$loadgen_bin"; do
+  [ -x "$b" ] || { echo "loadtest: $b not built (cmake --build $build --target handlift-server handlift-loadgen)" >&2; exit 1; }
+done
+mkdir -p "$out"
+
+open_sessions=${LOADTEST_OPEN_SESSIONS:-200}
+rate=${LOADTEST_RATE:-60}
+open_duration=${LOADTEST_OPEN_DURATION:-60}
+closed_sessions=${LOADTEST_CLOSED_SESSIONS:-256}
+window=${LOADTEST_WINDOW:-1}
+closed_duration=${LOADTEST_CLOSED_DURATION:-30}
+workers=${LOADTEST_WORKERS:-0}
+if ((quick)); then open_duration=10; closed_duration=10; fi
+
+server_pid=""
+server_port=""
+stop_server() {
+  [ -n "$server_pid" ] || return 0
+  kill -TERM "$server_pid" 2>/dev/null || true
+  for _ in $(seq 1 300); do  # 30 s to drain
+    kill -0 "$server_pid" 2>/dev/null || break
+    sleep 0.1
+  done
+  kill -KILL "$server_pid" 2>/dev/null || true
+  wait "$server_pid" 2>/dev/null || true
+  server_pid=""
+}
+trap stop_server EXIT
+
+# start_server LOG [extra flags]: sets server_pid and server_port.
+start_server() {
+  local log=$1; shift
+  "$server_bin" --listen 127.0.0.1:0 --metrics-listen '' --store memory --max-sessions 1024 \
+    --idle-timeout 120s --workers "$workers" --log-level warn "$@" >"$log" 2>&1 &
+  server_pid=$!
+  server_port=""
+  for _ in $(seq 1 200); do  # 20 s to start
+    server_port=$(sed -n 's/^listening on 127\.0\.0\.1:\([0-9]*\).*/\1/p' "$log" | head -n1)
+    [ -n "$server_port" ] && return 0
+    kill -0 "$server_pid" 2>/dev/null || break
+    sleep 0.1
+  done
+  echo "loadtest: handlift-server did not start; its log ($log):" >&2
+  cat "$log" >&2
+  exit 1
+}
+
+# run_pair NAME [loadgen flags]: echo first, then the service with the echo
+# report as its baseline.
+run_pair() {
+  local name=$1; shift
+  echo "== $name: echo baseline (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
+  start_server "$out/$name-echo-server.log" --echo
+  "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label echo \
+    --json "$out/$name-echo.json" "$@" | tee "$out/$name-echo.txt"
+  stop_server
+  echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
+  start_server "$out/$name-service-server.log"
+  "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
+    --baseline "$out/$name-echo.json" --json "$out/$name-service.json" \
+    --warmup-until-calibrated --warmup-max 120 "$@" | tee "$out/$name-service.txt"
+  stop_server
+}
+
+if [ "$scenario" = open ] || [ "$scenario" = all ]; then
+  run_pair open --mode open --sessions "$open_sessions" --rate "$rate" \
+    --duration "$open_duration" --warmup 5
+fi
+if [ "$scenario" = closed ] || [ "$scenario" = all ]; then
+  run_pair closed --mode closed --sessions "$closed_sessions" --window "$window" \
+    --duration "$closed_duration" --warmup 5
+fi
+
+echo
+echo "== service / echo, same run (reports in $out)"
+for name in open closed; do
+  f=$out/$name-service.json
+  [ -f "$f" ] || continue
+  [ "$scenario" = all ] || [ "$scenario" = "$name" ] || continue
+  if command -v python3 >/dev/null; then
+    python3 - "$f" "$name" <<'EOF'
+import json, sys
+r = json.load(open(sys.argv[1])); b = r["vs_baseline"]; lat = r["latency_ms"]["rtt"]
+print(f"{sys.argv[2]:6s} errors {r['total_errors']}  frames/s {r['achieved_fps']:.0f} vs echo "
+      f"{b['baseline_achieved_fps']:.0f} (x{b['throughput_ratio']:.3f})  p50 {lat['p50']:.3f} ms "
+      f"(x{b['rtt_p50_ratio']:.2f})  p99 {lat['p99']:.3f} ms vs echo {b['baseline_rtt']['p99']:.3f} "
+      f"(x{b['rtt_p99_ratio']:.2f})  p99.9 x{b['rtt_p99_9_ratio']:.2f}  "
+      f"from-schedule p99 x{b['rtt_from_schedule_p99_ratio']:.2f}  "
+      f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame, RSS {r['server']['rss_mb_peak']:.0f} MiB")
+EOF
+  else
+    grep -h "vs echo" "$out/$name-service.txt" || true
+  fi
+done

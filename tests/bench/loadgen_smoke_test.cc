@@ -1,0 +1,196 @@
+// A short handlift-loadgen run against a spawned handlift-server on
+// 127.0.0.1 (ephemeral port, memory store): a few sessions for a few
+// seconds, open and closed loop. Asserts no errors, every session finished
+// calibrating with a calibrated profile, the schedule was kept and the
+// report is complete; also the echo baseline and the report's JSON round
+// trip.
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "loadgen/histogram.h"
+#include "loadgen/loadgen.h"
+
+namespace handlift::loadgen {
+namespace {
+
+// handlift-server as a child process; its first stdout line names the port.
+class SpawnedServer {
+ public:
+  explicit SpawnedServer(std::vector<std::string> extra) {
+    std::vector<std::string> args = {HANDLIFT_SERVER_BINARY, "--listen", "127.0.0.1:0",
+                                     "--metrics-listen", "", "--store", "memory",
+                                     "--log-level", "warn"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    int out[2];
+    if (pipe(out) != 0) return;
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(out[1], STDOUT_FILENO);
+      close(out[0]);
+      close(out[1]);
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+    close(out[1]);
+    // "listening on 127.0.0.1:PORT metrics N", within 30 s.
+    std::string text;
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (text.find('\n') == std::string::npos && std::chrono::steady_clock::now() < deadline) {
+      pollfd p{out[0], POLLIN, 0};
+      if (poll(&p, 1, 200) <= 0) continue;
+      char buf[256];
+      const ssize_t n = read(out[0], buf, sizeof(buf));
+      if (n <= 0) break;
+      text.append(buf, static_cast<size_t>(n));
+    }
+    close(out[0]);
+    const std::string key = "listening on 127.0.0.1:";
+    const size_t at = text.find(key);
+    if (at != std::string::npos) port_ = std::atoi(text.c_str() + at + key.size());
+  }
+  ~SpawnedServer() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGTERM);
+    for (int i = 0; i < 200; ++i) {  // 20 s to drain
+      if (waitpid(pid_, nullptr, WNOHANG) == pid_) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    kill(pid_, SIGKILL);
+    waitpid(pid_, nullptr, 0);
+  }
+  int pid() const { return pid_; }
+  int port() const { return port_; }
+
+ private:
+  pid_t pid_ = -1;
+  int port_ = 0;
+};
+
+LoadgenOptions Smoke(const SpawnedServer& s) {
+  LoadgenOptions o;
+  o.target = "127.0.0.1:" + std::to_string(s.port());
+  o.sessions = 4;
+  o.rate_hz = 30;
+  o.warmup_s = 1;
+  o.warmup_until_calibrated = true;
+  o.warmup_max_s = 30;
+  o.duration_s = 2;
+  o.drain_s = 5;
+  o.channels = 2;
+  o.sequence_frames = 120;
+  o.calibration_frames = 45;
+  o.server_pid = s.pid();
+  return o;
+}
+
+TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
+  SpawnedServer server({});
+  ASSERT_GT(server.port(), 0) << "handlift-server did not report its port";
+  LoadgenOptions o = Smoke(server);
+  o.label = "service";
+  auto r = RunLoad(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  SCOPED_TRACE(HumanSummary(*r));
+  EXPECT_EQ(r->total_errors, 0);
+  EXPECT_EQ(r->sessions_opened, 4);
+  EXPECT_EQ(r->sessions_calibrating, 4);
+  EXPECT_EQ(r->sessions_calibrated, 4);
+  EXPECT_EQ(r->calibration_times_s.size(), 4u);
+  EXPECT_EQ(r->server_mode, "service");
+  // The measured window started after calibration and ran its length.
+  EXPECT_GE(r->warmup_used_s, 1.0);
+  EXPECT_NEAR(r->measured_window_s, 2.0, 0.3);
+  // 4 x 30 Hz offered; at this load everything is answered.
+  EXPECT_NEAR(r->offered_fps, 120, 15);
+  EXPECT_GT(r->achieved_fps, 0.9 * r->offered_fps);
+  EXPECT_EQ(r->frames_unanswered_at_end, 0);
+  EXPECT_GT(r->rtt.count, 150);
+  EXPECT_GT(r->rtt.p50_ms, 0);
+  EXPECT_LE(r->rtt.p50_ms, r->rtt.p99_ms);
+  EXPECT_LE(r->rtt.p99_ms, r->rtt.max_ms);
+  // From the schedule is never shorter than from the send.
+  EXPECT_GE(r->rtt_scheduled.p50_ms, r->rtt.p50_ms);
+  EXPECT_TRUE(r->server.sampled);
+  EXPECT_GT(r->server.cpu_s_per_frame, 0);
+  EXPECT_GT(r->server.rss_mb_end, 1);
+
+  // The JSON report reads back the figures a comparison needs.
+  auto back = ParseReportJson(ReportJson(*r), "report");
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_DOUBLE_EQ(back->achieved_fps, r->achieved_fps);
+  EXPECT_DOUBLE_EQ(back->rtt.p99_ms, r->rtt.p99_ms);
+  EXPECT_EQ(back->options.label, "service");
+}
+
+TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
+  SpawnedServer echo({"--echo"});
+  ASSERT_GT(echo.port(), 0);
+  LoadgenOptions o = Smoke(echo);
+  o.mode = Mode::kClosedLoop;
+  o.window = 2;
+  o.warmup_until_calibrated = false;
+  o.label = "echo";
+  auto e = RunLoad(o);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->total_errors, 0);
+  EXPECT_EQ(e->server_mode, "echo");
+  EXPECT_EQ(e->sessions_calibrating, 0);
+  EXPECT_GT(e->achieved_fps, 200);  // far above any open-loop rate here
+  const std::string with_ratio = HumanSummary(*e, &*e);
+  EXPECT_NE(with_ratio.find("throughput 1.000x"), std::string::npos) << with_ratio;
+}
+
+TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
+  LoadgenOptions o;
+  o.sessions = 0;
+  EXPECT_NE(RunLoad(o).status().message().find("--sessions"), std::string::npos);
+  o = LoadgenOptions();
+  o.rate_hz = -1;
+  EXPECT_NE(RunLoad(o).status().message().find("--rate"), std::string::npos);
+  EXPECT_FALSE(ParseReportJson("{", "x.json").ok());
+}
+
+TEST(HistogramTest, QuantilesAreWithinOneBucket) {
+  Histogram h;
+  for (int64_t v = 1; v <= 100000; ++v) h.Record(v * 1000);  // 1 us .. 100 ms
+  EXPECT_EQ(h.count(), 100000);
+  EXPECT_EQ(h.min_ns(), 1000);
+  EXPECT_EQ(h.max_ns(), 100000000);
+  for (double q : {0.5, 0.9, 0.99, 0.999}) {
+    const double exact = q * 100000 * 1000;
+    EXPECT_GE(static_cast<double>(h.Quantile(q)), exact * 0.999) << q;
+    EXPECT_LE(static_cast<double>(h.Quantile(q)), exact * 1.017) << q;
+  }
+  EXPECT_EQ(h.Quantile(1.0), h.max_ns());
+  for (int i = 0; i < Histogram::kSize; ++i) {
+    ASSERT_LE(Histogram::LowerBound(i), Histogram::UpperBound(i) - 1);
+    if (i + 1 < Histogram::kSize) {
+      ASSERT_EQ(Histogram::UpperBound(i), Histogram::LowerBound(i + 1));
+    }
+    ASSERT_EQ(Histogram::Index(Histogram::LowerBound(i)), i);
+  }
+  Histogram a, b;
+  a.Record(5);
+  b.Record(7'000'000);
+  a.Merge(b);
+  EXPECT_EQ(a.count(), 2);
+  EXPECT_EQ(a.max_ns(), 7'000'000);
+  EXPECT_EQ(a.min_ns(), 5);
+}
+
+}  // namespace
+}  // namespace handlift::loadgen
