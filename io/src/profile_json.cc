@@ -80,8 +80,9 @@ absl::StatusOr<HandProfile> ParseProfileJson(absl::string_view content, absl::st
   }
   HANDLIFT_IO_RETURN_IF_ERROR(doc.OnlyKeys(
       root, {"format", "version", "comment", "handedness", "kappa_thumb_mm", "kappa_index_mm",
-             "kappa_little_mm", "lambda", "rho", "palm_angle_deg", "bone_length_mm", "thumb_cmc_mm",
-             "rest_direction_deg", "thumb_rest_tau_deg", "thumb_rest_spread_deg", "limits"}));
+             "kappa_little_mm", "lambda", "rho", "middle_mcp_offset_mm", "ring_mcp_offset_mm",
+             "palm_angle_deg", "bone_length_mm", "thumb_cmc_mm", "rest_direction_deg",
+             "thumb_rest_tau_deg", "thumb_rest_spread_deg", "limits"}));
   if (JsonDoc::Has(root, "comment")) {
     HANDLIFT_IO_ASSIGN_OR_RETURN(const std::string comment, doc.String(root, "comment"));
     (void)comment;
@@ -101,6 +102,11 @@ absl::StatusOr<HandProfile> ParseProfileJson(absl::string_view content, absl::st
   p.kappa_little /= kMm;
   HANDLIFT_IO_ASSIGN_OR_RETURN(p.lambda, doc.Number(root, "lambda"));
   HANDLIFT_IO_ASSIGN_OR_RETURN(p.rho, doc.Number(root, "rho"));
+  for (const auto& [key, dst] : {std::pair{"middle_mcp_offset_mm", &p.middle_mcp_offset},
+                                 std::pair{"ring_mcp_offset_mm", &p.ring_mcp_offset}}) {
+    HANDLIFT_IO_ASSIGN_OR_RETURN(const std::vector<double> v, doc.NumberArray(root, key, 2, 2));
+    *dst = Eigen::Vector2d(v[0], v[1]) / kMm;
+  }
   HANDLIFT_IO_ASSIGN_OR_RETURN(p.palm_angle, PositiveNumber(doc, root, "palm_angle_deg"));
   p.palm_angle /= kDeg;
   p.bone_length = {};
@@ -177,6 +183,8 @@ std::string FormatProfileJson(const HandProfile& p, absl::string_view comment) {
   j["kappa_little_mm"] = p.kappa_little * kMm;
   j["lambda"] = p.lambda;
   j["rho"] = p.rho;
+  j["middle_mcp_offset_mm"] = {p.middle_mcp_offset.x() * kMm, p.middle_mcp_offset.y() * kMm};
+  j["ring_mcp_offset_mm"] = {p.ring_mcp_offset.x() * kMm, p.ring_mcp_offset.y() * kMm};
   j["palm_angle_deg"] = p.palm_angle * kDeg;
   j["bone_length_mm"] = PerFinger(p.bone_length, kMm);
   j["thumb_cmc_mm"] = {p.thumb_cmc.x() * kMm, p.thumb_cmc.y() * kMm, p.thumb_cmc.z() * kMm};

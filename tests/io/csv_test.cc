@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <filesystem>
 #include <random>
@@ -298,19 +299,28 @@ TEST(Csv, HundredThousandFramesReadAndWriteFast) {
     }
   }
   using Clock = std::chrono::steady_clock;
+  const std::clock_t c0 = std::clock();
   const auto t0 = Clock::now();
   ASSERT_TRUE(WriteJoints3DCsv(dir.File("j.csv"), frames3).ok());
   ASSERT_TRUE(WriteKeypoints2DCsv(dir.File("k.csv"), frames2).ok());
   const auto t1 = Clock::now();
+  const std::clock_t c1 = std::clock();
   absl::StatusOr<std::vector<Frame3D>> r3 = ReadJoints3DCsv(dir.File("j.csv"));
   absl::StatusOr<std::vector<Frame2D>> r2 = ReadKeypoints2DCsv(dir.File("k.csv"));
   const auto t2 = Clock::now();
+  const std::clock_t c2 = std::clock();
   ASSERT_TRUE(r3.ok() && r2.ok());
   EXPECT_EQ(r3->size(), 100000u);
   EXPECT_EQ(r2->size(), 100000u);
   const double write_s = std::chrono::duration<double>(t1 - t0).count();
   const double read_s = std::chrono::duration<double>(t2 - t1).count();
-  std::printf("100k frames x 21 joints, 3D + 2D: write %.3f s, read %.3f s\n", write_s, read_s);
+  const auto cpu = [](std::clock_t a, std::clock_t b) {
+    return static_cast<double>(b - a) / CLOCKS_PER_SEC;
+  };
+  std::printf(
+      "100k frames x 21 joints, 3D (72 MB) + 2D (55 MB) files: write %.3f s (CPU %.3f s), "
+      "read %.3f s (CPU %.3f s)\n",
+      write_s, cpu(c0, c1), read_s, cpu(c1, c2));
   EXPECT_LT(write_s + read_s, 4.0);
 #endif
 }

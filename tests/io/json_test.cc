@@ -112,6 +112,8 @@ void ExpectProfilesNear(const HandProfile& a, const HandProfile& b) {
     EXPECT_NEAR(a.rest_direction[f], b.rest_direction[f], kTol);
   }
   EXPECT_LT((a.thumb_cmc - b.thumb_cmc).norm(), kTol);
+  EXPECT_LT((a.middle_mcp_offset - b.middle_mcp_offset).norm(), kTol);
+  EXPECT_LT((a.ring_mcp_offset - b.ring_mcp_offset).norm(), kTol);
   EXPECT_NEAR(a.thumb_rest_tau, b.thumb_rest_tau, kTol);
   EXPECT_NEAR(a.thumb_rest_spread, b.thumb_rest_spread, kTol);
   EXPECT_NEAR(a.limits.gamma_min, b.limits.gamma_min, kTol);
@@ -142,6 +144,8 @@ HandProfile Unusual(Handedness h) {
     p.rest_direction[f] = 0.02 * (f - 2);
   }
   p.thumb_cmc = Eigen::Vector3d(0.021, -0.0071, 0.0033);
+  p.middle_mcp_offset = Eigen::Vector2d(0.0031, -0.0007);
+  p.ring_mcp_offset = Eigen::Vector2d(0.0027, 0.0011);
   p.thumb_rest_tau = 0.51;
   p.thumb_rest_spread = 0.49;
   p.limits.gamma_min = -0.25;
@@ -170,7 +174,7 @@ TEST(ProfileJson, RoundTripKeepsEveryField) {
 // struct changes so that profile_json.cc, docs/formats.md and Unusual() above
 // are updated with it.
 TEST(ProfileJson, FormatCoversEveryHandProfileField) {
-  EXPECT_EQ(sizeof(HandProfile), 552u)
+  EXPECT_EQ(sizeof(HandProfile), 592u)
       << "HandProfile changed: serialise the new field in io/src/profile_json.cc, document it "
          "in docs/formats.md, set it in Unusual() here, then update this size";
 }
