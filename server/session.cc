@@ -1,0 +1,447 @@
+#include "server/session.h"
+
+#include <algorithm>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "server/convert.h"
+#include "server/log.h"
+
+namespace handlift::server {
+namespace {
+
+// While calibrating, collection is the first 95% of the progress figure and
+// Solve() the rest, so a client never sees 1.0 before TRACKING.
+constexpr float kCollectShare = 0.95f;
+
+}  // namespace
+
+Session::Session(const SessionEnv* env, SessionParams params, Lifter lifter)
+    : env_(env),
+      id_(std::move(params.id)),
+      resume_token_(std::move(params.resume_token)),
+      user_id_(std::move(params.user_id)),
+      camera_(params.camera),
+      handedness_(params.handedness),
+      echo_(params.echo),
+      calibration_frames_(std::max(1, params.calibration_frames)),
+      calibration_duration_s_(params.calibration_duration_s),
+      sequence_lifter_(std::move(lifter)),
+      calibrator_(std::move(params.calibrator)),
+      profile_(std::move(params.start_profile)),
+      profile_source_(params.profile_source) {
+  calibration_state_ =
+      calibrator_ ? v1::CALIBRATION_STATE_CALIBRATING : v1::CALIBRATION_STATE_TRACKING;
+  calibration_progress_ = calibrator_ ? 0.0f : 1.0f;
+  Touch();
+}
+
+Session::~Session() = default;
+
+bool Session::CheckToken(absl::string_view token) const {
+  // Constant time in the token's content: no early exit on a mismatch.
+  if (token.size() != resume_token_.size()) return false;
+  unsigned char diff = 0;
+  for (size_t i = 0; i < token.size(); ++i) {
+    diff |= static_cast<unsigned char>(token[i] ^ resume_token_[i]);
+  }
+  return diff == 0;
+}
+
+void Session::Touch() {
+  last_activity_ns_.store(absl::GetCurrentTimeNanos(), std::memory_order_relaxed);
+}
+
+absl::StatusOr<std::shared_ptr<FrameSink>> Session::Attach(std::shared_ptr<FrameSink> sink) {
+  Touch();
+  absl::MutexLock lock(&mu_);
+  if (closed_) return absl::FailedPreconditionError(absl::StrCat("session ", id_, " is closed"));
+  if (draining_) return absl::UnavailableError("server is shutting down");
+  std::shared_ptr<FrameSink> old = std::move(sink_);
+  sink_ = std::move(sink);
+  ever_attached_ = true;
+  ++streams_attached_;
+  return old;
+}
+
+void Session::Detach(const FrameSink* sink) {
+  Touch();
+  absl::MutexLock lock(&mu_);
+  if (sink_.get() == sink) sink_.reset();
+}
+
+bool Session::attached() const {
+  absl::MutexLock lock(&mu_);
+  return sink_ != nullptr;
+}
+
+v1::SessionState Session::StateLocked() const {
+  if (closed_) return v1::SESSION_STATE_CLOSED;
+  if (!sink_) return ever_attached_ ? v1::SESSION_STATE_DETACHED : v1::SESSION_STATE_OPEN;
+  return calibration_state_ == v1::CALIBRATION_STATE_CALIBRATING ? v1::SESSION_STATE_CALIBRATING
+                                                                 : v1::SESSION_STATE_TRACKING;
+}
+
+void Session::FillReplyStateLocked(v1::PoseOut* out) const {
+  out->set_calibration_state(calibration_state_);
+  out->set_calibration_progress(calibration_progress_);
+  out->set_profile_source(profile_source_);
+  out->set_profile_generation(profile_generation_);
+  out->set_frames_dropped(frames_dropped_);
+}
+
+void Session::FillReplyState(v1::PoseOut* out) const {
+  absl::MutexLock lock(&mu_);
+  FillReplyStateLocked(out);
+}
+
+void Session::Reject(const std::shared_ptr<FrameSink>& sink, uint64_t seq, int64_t capture_time_ns,
+                     int64_t receive_time_ns, const absl::Status& status) {
+  Touch();
+  v1::PoseOut out;
+  out.set_seq(seq);
+  out.set_capture_time_ns(capture_time_ns);
+  out.set_server_receive_time_ns(receive_time_ns);
+  ToFrameStatus(status, out.mutable_status());
+  {
+    absl::MutexLock lock(&mu_);
+    ++frames_received_;
+    ++frames_failed_;
+    FillReplyStateLocked(&out);
+  }
+  env_->metrics->FrameFailed(status.code());
+  out.set_server_send_time_ns(absl::GetCurrentTimeNanos());
+  const int discarded = sink->Send(std::move(out));
+  if (discarded > 0) {
+    absl::MutexLock lock(&mu_);
+    frames_dropped_ += discarded;
+  }
+  env_->metrics->FramesDropped(discarded);
+}
+
+void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame) {
+  Touch();
+  absl::Status refuse;
+  bool run_now = false;
+  std::optional<Work> replaced;
+  {
+    absl::MutexLock lock(&mu_);
+    if (closed_) {
+      refuse = absl::FailedPreconditionError("session is closed");
+    } else if (draining_) {
+      refuse = absl::UnavailableError("server is shutting down; frame not lifted");
+    } else if (sink_ != sink) {
+      refuse = absl::AbortedError("stream was superseded by a newer stream of this session");
+    }
+    if (refuse.ok()) {
+      ++frames_received_;
+      if (echo_) {
+        ++frames_lifted_;  // answered below, outside the lock
+      } else if (in_flight_) {
+        if (waiting_) {
+          replaced = std::move(waiting_);
+          ++frames_dropped_;
+        }
+        waiting_ = Work{sink, std::move(frame)};
+      } else {
+        in_flight_ = true;
+        run_now = true;
+      }
+    }
+  }
+  if (!refuse.ok()) {
+    // Not counted as received by this session's stream (it is not its stream).
+    v1::PoseOut out;
+    out.set_seq(frame.seq);
+    out.set_capture_time_ns(frame.capture_time_ns);
+    out.set_server_receive_time_ns(frame.receive_time_ns);
+    ToFrameStatus(refuse, out.mutable_status());
+    FillReplyState(&out);
+    out.set_server_send_time_ns(absl::GetCurrentTimeNanos());
+    env_->metrics->FrameFailed(refuse.code());
+    sink->Send(std::move(out));
+    return;
+  }
+  env_->metrics->FrameReceived();
+  if (echo_) {
+    // Baseline mode: the same messages, answered on the reactor's thread
+    // without lifting.
+    v1::PoseOut out;
+    out.set_seq(frame.seq);
+    out.set_capture_time_ns(frame.capture_time_ns);
+    out.set_server_receive_time_ns(frame.receive_time_ns);
+    EchoPoseToProto(frame.keypoints, camera_, out.mutable_pose());
+    FillReplyState(&out);
+    const int64_t send_ns = absl::GetCurrentTimeNanos();
+    out.set_server_send_time_ns(send_ns);
+    env_->metrics->FrameLifted(0, 1e-9 * static_cast<double>(send_ns - frame.receive_time_ns));
+    const int discarded = sink->Send(std::move(out));
+    if (discarded > 0) {
+      absl::MutexLock lock(&mu_);
+      frames_dropped_ += discarded;
+    }
+    env_->metrics->FramesDropped(discarded);
+    return;
+  }
+  if (replaced) {
+    env_->metrics->FramesDropped(1);
+    replaced->sink->Dropped();
+  }
+  if (run_now) {
+    Work work{sink, std::move(frame)};
+    auto self = shared_from_this();
+    auto task = [self, w = std::move(work)]() mutable { self->Process(std::move(w)); };
+    if (!env_->lift_pool->Post(std::move(task))) {
+      // The pool stops only after every session drained; not answered.
+      {
+        absl::MutexLock lock(&mu_);
+        in_flight_ = false;
+      }
+      sink->Dropped();
+    }
+  }
+}
+
+void Session::Process(Work work) {
+  const IncomingFrame& frame = work.frame;
+  v1::PoseOut out;
+  bool calibrate_this = false;
+  {
+    absl::MutexLock lock(&mu_);
+    if (next_lifter_) {
+      // The profile switch: the new tables were built off this path; the
+      // sequence state (warm start) carries over.
+      sequence_lifter_.SetLifter(std::move(*next_lifter_));
+      next_lifter_.reset();
+    }
+    // State as of the profile this frame is lifted with.
+    FillReplyStateLocked(&out);
+    calibrate_this = calibrator_ != nullptr && !calibration_window_closed_ &&
+                     calibration_state_ == v1::CALIBRATION_STATE_CALIBRATING;
+  }
+  if (env_->test_lift_delay > absl::ZeroDuration()) absl::SleepFor(env_->test_lift_delay);
+
+  const absl::Time t0 = absl::Now();
+  absl::StatusOr<LiftResult> result = sequence_lifter_.Lift(frame.keypoints, camera_);
+  const double lift_seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+
+  out.set_seq(frame.seq);
+  out.set_capture_time_ns(frame.capture_time_ns);
+  out.set_server_receive_time_ns(frame.receive_time_ns);
+  out.set_lift_time_us(static_cast<uint32_t>(std::min(lift_seconds * 1e6, 4.0e9)));
+  if (result.ok()) {
+    LiftResultToProto(*result, out.mutable_pose());
+  } else {
+    ToFrameStatus(result.status(), out.mutable_status());
+    // A failed frame says nothing about the next one's pose.
+    sequence_lifter_.Reset();
+  }
+
+  bool start_calibration_task = false;
+  {
+    absl::MutexLock lock(&mu_);
+    if (result.ok()) {
+      ++frames_lifted_;
+    } else {
+      ++frames_failed_;
+    }
+    if (calibrate_this && !calibration_window_closed_) {
+      if (!calibration_first_capture_ns_) calibration_first_capture_ns_ = frame.capture_time_ns;
+      calibration_queue_.push_back(frame.keypoints);
+      ++calibration_fed_;
+      float collected;
+      if (calibration_duration_s_ > 0) {
+        const double span_s =
+            1e-9 * static_cast<double>(frame.capture_time_ns - *calibration_first_capture_ns_);
+        collected = static_cast<float>(std::clamp(span_s / calibration_duration_s_, 0.0, 1.0));
+        if (span_s >= calibration_duration_s_) calibration_window_closed_ = true;
+      } else {
+        collected = std::min(
+            1.0f, static_cast<float>(calibration_fed_) / static_cast<float>(calibration_frames_));
+        if (calibration_fed_ >= calibration_frames_) calibration_window_closed_ = true;
+      }
+      calibration_progress_ = std::max(calibration_progress_, kCollectShare * collected);
+      if (!calibration_task_running_) {
+        calibration_task_running_ = true;
+        start_calibration_task = true;
+      }
+    }
+  }
+  if (start_calibration_task) {
+    auto self = shared_from_this();
+    if (!env_->calibration_pool->Post([self] { self->RunCalibration(); })) {
+      absl::MutexLock lock(&mu_);
+      calibration_task_running_ = false;
+    }
+  }
+
+  const int64_t send_ns = absl::GetCurrentTimeNanos();
+  out.set_server_send_time_ns(send_ns);
+  if (result.ok()) {
+    env_->metrics->FrameLifted(lift_seconds,
+                               1e-9 * static_cast<double>(send_ns - frame.receive_time_ns));
+  } else {
+    env_->metrics->FrameFailed(result.status().code());
+  }
+  const int discarded = work.sink->Send(std::move(out));
+  env_->metrics->FramesDropped(discarded);
+
+  std::optional<Work> next;
+  {
+    absl::MutexLock lock(&mu_);
+    frames_dropped_ += discarded;
+    if (waiting_) {
+      next = std::move(waiting_);
+      waiting_.reset();
+    } else {
+      in_flight_ = false;
+    }
+  }
+  if (next) {
+    // Re-posted rather than looped so sessions share the pool fairly.
+    auto self = shared_from_this();
+    std::shared_ptr<FrameSink> next_sink = next->sink;
+    auto task = [self, w = std::move(*next)]() mutable { self->Process(std::move(w)); };
+    if (!env_->lift_pool->Post(std::move(task))) {
+      {
+        absl::MutexLock lock(&mu_);
+        in_flight_ = false;
+      }
+      next_sink->Dropped();
+    }
+  }
+}
+
+void Session::RunCalibration() {
+  // Feed what has been collected; Solve() once the window closed.
+  while (true) {
+    std::deque<Keypoints2D> batch;
+    {
+      absl::MutexLock lock(&mu_);
+      if (calibration_queue_.empty()) {
+        if (calibration_window_closed_ && !calibration_solving_ && calibrator_ != nullptr) {
+          calibration_solving_ = true;
+          break;
+        }
+        calibration_task_running_ = false;
+        return;
+      }
+      batch.swap(calibration_queue_);
+    }
+    for (const Keypoints2D& kp : batch) {
+      // Rejected frames are the calibrator's business (counted in its
+      // progress); a non-finite frame cannot reach here (validated).
+      calibrator_->AddFrame(kp).IgnoreError();
+    }
+  }
+
+  const absl::Time t0 = absl::Now();
+  absl::StatusOr<CalibrationResult> result = calibrator_->Solve();
+  std::shared_ptr<const HandProfile> profile;
+  absl::StatusOr<Lifter> lifter = absl::UnknownError("unset");
+  if (result.ok()) {
+    HandProfile p = result->profile;
+    p.handedness = handedness_;
+    profile = std::make_shared<const HandProfile>(std::move(p));
+    // Tables for the new profile are built here, off the frame path.
+    lifter = Lifter::Create(profile, env_->lift_options);
+  }
+  const double seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+  const bool ok = result.ok() && lifter.ok();
+  env_->metrics->Calibration(ok, seconds);
+  {
+    absl::MutexLock lock(&mu_);
+    calibration_state_ = v1::CALIBRATION_STATE_TRACKING;
+    calibration_progress_ = 1.0f;
+    if (ok) {
+      next_lifter_ = *std::move(lifter);
+      profile_ = profile;
+      profile_source_ = v1::PROFILE_SOURCE_CALIBRATED;
+      ++profile_generation_;
+      calibration_message_ = result->summary;
+    } else {
+      calibration_message_ =
+          absl::StrCat("calibration failed, tracking with the start profile: ",
+                       result.ok() ? lifter.status().message() : result.status().message());
+    }
+  }
+  calibrator_.reset();
+  if (ok) {
+    Log(LogLevel::kInfo, "calibration_done",
+        {{"session", id_},
+         {"user", user_id_},
+         {"seconds", seconds},
+         {"confidence", result->confidence},
+         {"frames_used", result->frames_used},
+         {"rms_px", result->rms_residual_px},
+         {"scale_from_default", result->scale_from_default}});
+    if (!user_id_.empty()) {
+      if (absl::Status s = env_->store->Put(user_id_, *profile); !s.ok()) {
+        env_->metrics->StoreError("put");
+        Log(LogLevel::kError, "profile_store_put_failed",
+            {{"session", id_}, {"user", user_id_}, {"error", s.ToString()}});
+      }
+    }
+  } else {
+    Log(LogLevel::kWarn, "calibration_failed",
+        {{"session", id_},
+         {"user", user_id_},
+         {"seconds", seconds},
+         {"error", result.ok() ? lifter.status().ToString() : result.status().ToString()}});
+  }
+  absl::MutexLock lock(&mu_);
+  calibration_task_running_ = false;
+}
+
+void Session::BeginDrain() {
+  absl::MutexLock lock(&mu_);
+  draining_ = true;
+}
+
+bool Session::WaitIdle(absl::Time deadline) {
+  absl::MutexLock lock(&mu_);
+  auto idle = [this]() ABSL_SHARED_LOCKS_REQUIRED(mu_) {
+    return !in_flight_ && !waiting_ && !calibration_task_running_;
+  };
+  return mu_.AwaitWithDeadline(absl::Condition(&idle), deadline);
+}
+
+void Session::Close(const grpc::Status& status) {
+  std::shared_ptr<FrameSink> sink;
+  std::optional<Work> dropped;
+  {
+    absl::MutexLock lock(&mu_);
+    if (closed_) return;
+    closed_ = true;
+    sink = std::move(sink_);
+    sink_.reset();
+    if (waiting_) {
+      dropped = std::move(waiting_);
+      waiting_.reset();
+    }
+  }
+  if (dropped) dropped->sink->Dropped();
+  if (sink) sink->EndStream(status);
+}
+
+v1::SessionInfo Session::Info() const {
+  v1::SessionInfo info;
+  absl::MutexLock lock(&mu_);
+  info.set_session_id(id_);
+  info.set_user_id(user_id_);
+  info.set_state(StateLocked());
+  info.set_calibration_state(calibration_state_);
+  info.set_calibration_progress(calibration_progress_);
+  info.set_calibration_message(calibration_message_);
+  info.set_profile_source(profile_source_);
+  ProfileToProto(*profile_, info.mutable_profile());
+  info.set_profile_generation(profile_generation_);
+  info.set_frames_received(frames_received_);
+  info.set_frames_lifted(frames_lifted_);
+  info.set_frames_failed(frames_failed_);
+  info.set_frames_dropped(frames_dropped_);
+  info.set_streams_attached(streams_attached_);
+  return info;
+}
+
+}  // namespace handlift::server

@@ -1,0 +1,203 @@
+// One tracked hand: its camera, its profile (shared const, swapped by
+// pointer after calibration), the sequence lifter's state, the calibrator
+// while calibrating, and counters. Owned by the SessionRegistry; frames come
+// from the stream attached to it (a FrameSink), replies go back to it.
+//
+// Threading: Submit() is called from gRPC reactor threads and returns at
+// once. At most one frame per session is lifted at a time, on the lift pool;
+// a frame arriving meanwhile waits in a slot of depth one, and a newer one
+// replaces it (a drop, counted and reported). Calibration frames are fed to
+// the calibrator, and Solve() runs, on the low-priority calibration pool,
+// one task per session at a time. Every public method is thread-safe.
+#ifndef HANDLIFT_SERVER_SESSION_H_
+#define HANDLIFT_SERVER_SESSION_H_
+
+#include <atomic>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include <grpcpp/support/status.h>
+
+#include "absl/status/status.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "handlift/core/calibrator.h"
+#include "handlift/core/camera.h"
+#include "handlift/core/hand_profile.h"
+#include "handlift/core/lifter.h"
+#include "handlift/v1/handlift.pb.h"
+#include "server/metrics.h"
+#include "server/profile_store.h"
+#include "server/worker_pool.h"
+
+namespace handlift::server {
+
+namespace v1 = ::handlift::v1;
+
+// The receiving end of a session's replies: one per attached stream.
+// Implementations must be thread-safe and must not block.
+class FrameSink {
+ public:
+  virtual ~FrameSink() = default;
+  // Queues a reply to a frame this sink submitted (or a reply to a rejected
+  // frame). Returns how many queued replies were discarded to make room
+  // because the client does not read (0 normally).
+  virtual int Send(v1::PoseOut reply) = 0;
+  // A frame this sink submitted was dropped by newest-frame-wins (no reply).
+  virtual void Dropped() = 0;
+  // The session is done with this sink: finish the stream with `status`
+  // once the replies already queued are written.
+  virtual void EndStream(const grpc::Status& status) = 0;
+};
+
+// What every session shares; outlives all sessions.
+struct SessionEnv {
+  WorkerPool* lift_pool = nullptr;
+  WorkerPool* calibration_pool = nullptr;
+  ProfileStore* store = nullptr;
+  Metrics* metrics = nullptr;
+  LiftOptions lift_options;
+  // Test hook: every lift sleeps this long first (makes in-flight frames
+  // and newest-frame-wins observable). Zero in production.
+  absl::Duration test_lift_delay = absl::ZeroDuration();
+};
+
+struct SessionParams {
+  std::string id;
+  std::string resume_token;
+  std::string user_id;  // empty: anonymous, nothing stored
+  CameraIntrinsics camera;
+  Handedness handedness = Handedness::kRight;
+  std::shared_ptr<const HandProfile> start_profile;
+  v1::ProfileSource profile_source = v1::PROFILE_SOURCE_DEFAULT;
+  bool echo = false;  // answer frames without lifting (baseline mode)
+  // Calibration: null = none. The window is `calibration_frames` lifted
+  // frames, or `calibration_duration_s` of capture time if > 0.
+  std::unique_ptr<Calibrator> calibrator;
+  int calibration_frames = 0;
+  double calibration_duration_s = 0;
+};
+
+// A frame read from the stream and converted to core types.
+struct IncomingFrame {
+  uint64_t seq = 0;
+  int64_t capture_time_ns = 0;
+  int64_t receive_time_ns = 0;  // Unix epoch
+  Keypoints2D keypoints;
+};
+
+class Session : public std::enable_shared_from_this<Session> {
+ public:
+  // `lifter` must have been created from params.start_profile.
+  Session(const SessionEnv* env, SessionParams params, Lifter lifter);
+  ~Session();
+
+  const std::string& id() const { return id_; }
+  const std::string& user_id() const { return user_id_; }
+  bool echo() const { return echo_; }
+  // Constant-time comparison with the session's resume token.
+  bool CheckToken(absl::string_view token) const;
+
+  // Makes `sink` the session's stream. Returns the stream it replaces (the
+  // caller finishes it), or null. FailedPrecondition if the session is
+  // closed.
+  absl::StatusOr<std::shared_ptr<FrameSink>> Attach(std::shared_ptr<FrameSink> sink);
+  // The stream `sink` ended; the session becomes DETACHED if it was the
+  // current one.
+  void Detach(const FrameSink* sink);
+
+  // Queues a frame from `sink` (newest-frame-wins). A sink that is no longer
+  // the session's stream, or a draining/closed session, gets the frame
+  // answered with an error status instead.
+  void Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame);
+  // Answers a frame that failed validation, with the session's state.
+  void Reject(const std::shared_ptr<FrameSink>& sink, uint64_t seq, int64_t capture_time_ns,
+              int64_t receive_time_ns, const absl::Status& status);
+  // Fills `out` with the stream-level fields of a reply (state, progress,
+  // profile source and generation, drops) for an attach acknowledgement.
+  void FillReplyState(v1::PoseOut* out) const;
+
+  // Stops taking frames (they are answered with UNAVAILABLE) but finishes
+  // the one in flight and the one waiting.
+  void BeginDrain();
+  // Waits until no frame is in flight or waiting, or `deadline`. True if idle.
+  bool WaitIdle(absl::Time deadline);
+  // Ends the session: the attached stream (if any) is finished with
+  // `status`, a waiting frame is dropped. A running calibration still
+  // completes and stores its profile. Idempotent.
+  void Close(const grpc::Status& status);
+
+  // Unix-epoch ns of the last frame, attach or detach.
+  int64_t last_activity_ns() const { return last_activity_ns_.load(std::memory_order_relaxed); }
+  bool attached() const;
+
+  v1::SessionInfo Info() const;
+
+ private:
+  struct Work {
+    std::shared_ptr<FrameSink> sink;
+    IncomingFrame frame;
+  };
+  void Process(Work work);
+  void RunCalibration();
+  void FillReplyStateLocked(v1::PoseOut* out) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
+  v1::SessionState StateLocked() const ABSL_SHARED_LOCKS_REQUIRED(mu_);
+  void Touch();
+
+  const SessionEnv* const env_;
+  const std::string id_;
+  const std::string resume_token_;
+  const std::string user_id_;
+  const CameraIntrinsics camera_;
+  const Handedness handedness_;
+  const bool echo_;
+  const int calibration_frames_;
+  const double calibration_duration_s_;
+
+  // Only the frame in flight touches these (serialised by in_flight_).
+  SequenceLifter sequence_lifter_;
+
+  // Only the calibration task touches the calibrator (serialised by
+  // calibration_task_running_).
+  std::unique_ptr<Calibrator> calibrator_;
+
+  std::atomic<int64_t> last_activity_ns_{0};
+
+  mutable absl::Mutex mu_;
+  std::shared_ptr<FrameSink> sink_ ABSL_GUARDED_BY(mu_);
+  bool ever_attached_ ABSL_GUARDED_BY(mu_) = false;
+  uint32_t streams_attached_ ABSL_GUARDED_BY(mu_) = 0;
+  bool closed_ ABSL_GUARDED_BY(mu_) = false;
+  bool draining_ ABSL_GUARDED_BY(mu_) = false;
+  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  std::optional<Work> waiting_ ABSL_GUARDED_BY(mu_);
+
+  std::shared_ptr<const HandProfile> profile_ ABSL_GUARDED_BY(mu_);
+  v1::ProfileSource profile_source_ ABSL_GUARDED_BY(mu_);
+  uint32_t profile_generation_ ABSL_GUARDED_BY(mu_) = 0;
+  // A lifter for a new profile, taken by the next Process().
+  std::optional<Lifter> next_lifter_ ABSL_GUARDED_BY(mu_);
+
+  v1::CalibrationState calibration_state_ ABSL_GUARDED_BY(mu_);
+  float calibration_progress_ ABSL_GUARDED_BY(mu_) = 0;
+  std::string calibration_message_ ABSL_GUARDED_BY(mu_);
+  // Collection window.
+  int calibration_fed_ ABSL_GUARDED_BY(mu_) = 0;
+  std::optional<int64_t> calibration_first_capture_ns_ ABSL_GUARDED_BY(mu_);
+  bool calibration_window_closed_ ABSL_GUARDED_BY(mu_) = false;
+  std::deque<Keypoints2D> calibration_queue_ ABSL_GUARDED_BY(mu_);
+  bool calibration_task_running_ ABSL_GUARDED_BY(mu_) = false;
+  bool calibration_solving_ ABSL_GUARDED_BY(mu_) = false;
+
+  uint64_t frames_received_ ABSL_GUARDED_BY(mu_) = 0;
+  uint64_t frames_lifted_ ABSL_GUARDED_BY(mu_) = 0;
+  uint64_t frames_failed_ ABSL_GUARDED_BY(mu_) = 0;
+  uint64_t frames_dropped_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+}  // namespace handlift::server
+
+#endif  // HANDLIFT_SERVER_SESSION_H_

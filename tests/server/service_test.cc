@@ -1,0 +1,629 @@
+// In-process integration tests of the lifting service: a real gRPC server on
+// an ephemeral 127.0.0.1 port, real core lifting, synthetic hands.
+#include <atomic>
+#include <cmath>
+#include <thread>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "server/convert.h"
+#include "server_test_util.h"
+
+namespace handlift::server::testing {
+namespace {
+
+using ::testing::HasSubstr;
+
+constexpr int kHealthServing = 1;
+constexpr int kHealthNotServing = 2;
+
+double JointError(const v1::Pose& pose, const Joints3& truth) {
+  double worst = 0;
+  for (int j = 0; j < kNumJoints; ++j) {
+    const v1::Vec3& p = pose.joints(j);
+    worst = std::max(worst, (Eigen::Vector3d(p.x(), p.y(), p.z()) - truth[j]).norm());
+  }
+  return worst;
+}
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void Start(ServerOptions options = TestOptions()) {
+    ts_ = StartTestServer(options);
+    ASSERT_NE(ts_, nullptr);
+  }
+  v1::HandLift::Stub* stub() { return ts_->stub.get(); }
+  std::unique_ptr<TestServer> ts_;
+};
+
+TEST_F(ServiceTest, SessionLifecycle) {
+  Start();
+  SynthInput in = MakeSynthInput(/*seed=*/11, /*frames=*/30);
+  ASSERT_EQ(in.frames.size(), 30u);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  EXPECT_FALSE(open.session_id().empty());
+  EXPECT_GE(open.resume_token().size(), 32u);
+  EXPECT_EQ(open.profile_source(), v1::PROFILE_SOURCE_DEFAULT);
+  EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_TRACKING);  // mode OFF
+
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.state(), v1::SESSION_STATE_OPEN);
+
+  // Lift with the true profile so the answer can be checked against truth.
+  v1::OpenSessionRequest req = OpenRequest(in);
+  ProfileToProto(in.sequence.profile, req.mutable_profile());
+  v1::OpenSessionResponse exact = MustOpen(stub(), req);
+  EXPECT_EQ(exact.profile_source(), v1::PROFILE_SOURCE_EXPLICIT);
+  {
+    StreamClient stream(stub(), exact.session_id(), exact.resume_token());
+    // Paced like a camera would, so newest-frame-wins has nothing to drop.
+    for (size_t i = 0; i < in.frames.size(); ++i) {
+      ASSERT_TRUE(stream.Write(in.frames[i]));
+      ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
+    }
+    ASSERT_TRUE(WaitForSession(stub(), exact, [](const v1::SessionInfo& i) {
+      return i.state() == v1::SESSION_STATE_TRACKING;
+    }));
+    stream.WritesDone();
+    EXPECT_TRUE(stream.Finish().ok());
+    std::vector<v1::PoseOut> replies = stream.replies();
+    ASSERT_EQ(replies.size(), in.frames.size());
+    double worst = 0;
+    for (size_t i = 0; i < replies.size(); ++i) {
+      const v1::PoseOut& r = replies[i];
+      EXPECT_EQ(r.seq(), i);
+      EXPECT_EQ(r.capture_time_ns(), in.frames[i].capture_time_ns());
+      EXPECT_EQ(r.status().code(), 0) << r.status().message();
+      EXPECT_GT(r.server_receive_time_ns(), 0);
+      EXPECT_GE(r.server_send_time_ns(), r.server_receive_time_ns());
+      ASSERT_EQ(r.pose().joints_size(), kNumJoints);
+      EXPECT_EQ(r.pose().theta_rad_size(), 15);
+      EXPECT_EQ(r.pose().gamma_rad_size(), 5);
+      const v1::Quaternion& q = r.pose().hand_rotation();
+      EXPECT_NEAR(q.w() * q.w() + q.x() * q.x() + q.y() * q.y() + q.z() * q.z(), 1.0, 1e-9);
+      EXPECT_EQ(r.frames_dropped(), 0u);
+      worst = std::max(worst, JointError(r.pose(), in.sequence.joints[i]));
+    }
+    // Exact 2D with the true profile: metres, camera frame, within 5 mm.
+    EXPECT_LT(worst, 0.005);
+  }
+  // The server notices the end of the stream asynchronously.
+  ASSERT_TRUE(WaitForSession(stub(), exact, [](const v1::SessionInfo& i) {
+    return i.state() == v1::SESSION_STATE_DETACHED;
+  }));
+  ASSERT_TRUE(GetSession(stub(), exact, &info).ok());
+  EXPECT_EQ(info.frames_received(), in.frames.size());
+  EXPECT_EQ(info.frames_lifted(), in.frames.size());
+
+  grpc::ClientContext ctx;
+  v1::CloseSessionRequest close;
+  close.set_session_id(exact.session_id());
+  close.set_resume_token(exact.resume_token());
+  v1::CloseSessionResponse closed;
+  ASSERT_TRUE(stub()->CloseSession(&ctx, close, &closed).ok());
+  EXPECT_EQ(closed.final_info().state(), v1::SESSION_STATE_CLOSED);
+  EXPECT_EQ(closed.final_info().frames_lifted(), in.frames.size());
+  grpc::Status s = GetSession(stub(), exact, &info);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_THAT(s.error_message(), HasSubstr("session_id"));
+}
+
+TEST_F(ServiceTest, CalibrationCompletesInStreamAndReturningUserSkipsIt) {
+  Start();
+  SynthInput in = MakeSynthInput(/*seed=*/21, /*frames=*/240);
+  ASSERT_FALSE(in.frames.empty());
+  v1::OpenSessionResponse open =
+      MustOpen(stub(), OpenRequest(in, "alice", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
+  EXPECT_EQ(open.profile_source(), v1::PROFILE_SOURCE_DEFAULT);
+  EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  EXPECT_EQ(open.calibration_frames(), 60u);
+
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  // Keep streaming (the calibration runs off the hot path) until the switch.
+  size_t sent = 0;
+  auto tracking = [](const std::vector<v1::PoseOut>& r) {
+    return !r.empty() && r.back().calibration_state() == v1::CALIBRATION_STATE_TRACKING;
+  };
+  const absl::Time end = absl::Now() + absl::Seconds(20);
+  while (!tracking(stream.replies()) && absl::Now() < end) {
+    ASSERT_TRUE(stream.Write(in.frames[sent % in.frames.size()]));
+    ++sent;
+    stream.WaitForCount(sent, absl::Milliseconds(50));
+  }
+  stream.WritesDone();
+  ASSERT_TRUE(stream.Finish().ok());
+  std::vector<v1::PoseOut> replies = stream.replies();
+  ASSERT_TRUE(tracking(replies)) << "calibration never finished; " << replies.size() << " replies";
+
+  // Poses kept flowing while calibrating, with rising progress, then the
+  // switch: TRACKING, CALIBRATED, generation 1, and it stays switched.
+  size_t first_tracking = 0;
+  while (replies[first_tracking].calibration_state() != v1::CALIBRATION_STATE_TRACKING) {
+    ++first_tracking;
+  }
+  ASSERT_GE(first_tracking, 59u);  // at least the window was lifted first
+  float last_progress = -1;
+  for (size_t i = 0; i < first_tracking; ++i) {
+    EXPECT_EQ(replies[i].status().code(), 0) << replies[i].status().message();
+    EXPECT_EQ(replies[i].profile_source(), v1::PROFILE_SOURCE_DEFAULT);
+    EXPECT_EQ(replies[i].profile_generation(), 0u);
+    EXPECT_GE(replies[i].calibration_progress(), last_progress);
+    EXPECT_LT(replies[i].calibration_progress(), 1.0f);
+    last_progress = replies[i].calibration_progress();
+  }
+  EXPECT_GT(last_progress, 0.9f);
+  for (size_t i = first_tracking; i < replies.size(); ++i) {
+    EXPECT_EQ(replies[i].calibration_state(), v1::CALIBRATION_STATE_TRACKING);
+    EXPECT_EQ(replies[i].profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
+    EXPECT_EQ(replies[i].profile_generation(), 1u);
+    EXPECT_FLOAT_EQ(replies[i].calibration_progress(), 1.0f);
+  }
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
+  EXPECT_FALSE(info.calibration_message().empty());
+
+  // Stored under the user id...
+  grpc::ClientContext gctx;
+  v1::GetProfileRequest greq;
+  greq.set_user_id("alice");
+  v1::GetProfileResponse stored;
+  ASSERT_TRUE(stub()->GetProfile(&gctx, greq, &stored).ok());
+  auto stored_profile = ProfileFromProto(stored.profile(), Handedness::kRight, "profile");
+  ASSERT_TRUE(stored_profile.ok()) << stored_profile.status();
+  auto session_profile = ProfileFromProto(info.profile(), Handedness::kRight, "profile");
+  ASSERT_TRUE(session_profile.ok());
+  EXPECT_EQ(*stored_profile, *session_profile);
+
+  // ...so a returning user starts with it and does not calibrate.
+  v1::OpenSessionResponse again =
+      MustOpen(stub(), OpenRequest(in, "alice", v1::CALIBRATION_MODE_AUTO, 60));
+  EXPECT_EQ(again.profile_source(), v1::PROFILE_SOURCE_STORED);
+  EXPECT_EQ(again.calibration_state(), v1::CALIBRATION_STATE_TRACKING);
+  StreamClient second(stub(), again.session_id(), again.resume_token());
+  ASSERT_TRUE(second.Write(in.frames[0]));
+  ASSERT_TRUE(second.WaitForCount(1));
+  v1::PoseOut first = second.replies()[0];
+  EXPECT_EQ(first.calibration_state(), v1::CALIBRATION_STATE_TRACKING);
+  EXPECT_EQ(first.profile_source(), v1::PROFILE_SOURCE_STORED);
+  EXPECT_FLOAT_EQ(first.calibration_progress(), 1.0f);
+  // The left hand of the same user shares the profile (mirrored model).
+  SynthInput left = MakeSynthInput(22, 10, 60, Handedness::kLeft);
+  v1::OpenSessionResponse left_open =
+      MustOpen(stub(), OpenRequest(left, "alice", v1::CALIBRATION_MODE_AUTO, 60));
+  EXPECT_EQ(left_open.profile_source(), v1::PROFILE_SOURCE_STORED);
+  EXPECT_EQ(left_open.profile().handedness(), v1::HANDEDNESS_LEFT);
+}
+
+TEST_F(ServiceTest, ResumeAfterKilledConnection) {
+  Start();
+  SynthInput in = MakeSynthInput(31, 40);
+  v1::OpenSessionResponse open =
+      MustOpen(stub(), OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, /*frames=*/1000));
+  EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  {
+    StreamClient stream(stub(), open.session_id(), open.resume_token());
+    for (int i = 0; i < 20; ++i) {
+      ASSERT_TRUE(stream.Write(in.frames[i]));
+      ASSERT_TRUE(stream.WaitForCount(i + 1));
+    }
+    stream.Cancel();  // the connection dies mid-stream
+    EXPECT_EQ(stream.Finish().error_code(), grpc::StatusCode::CANCELLED);
+  }
+  ASSERT_TRUE(WaitForSession(stub(), open, [](const v1::SessionInfo& i) {
+    return i.state() == v1::SESSION_STATE_DETACHED;
+  }));
+
+  // Wrong token and unknown session are refused precisely.
+  {
+    StreamClient bad(stub(), open.session_id(), "not-the-token");
+    grpc::Status s = bad.Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::PERMISSION_DENIED);
+    EXPECT_THAT(s.error_message(), HasSubstr("resume_token"));
+    StreamClient unknown(stub(), "no-such-session", open.resume_token());
+    EXPECT_EQ(unknown.Finish().error_code(), grpc::StatusCode::NOT_FOUND);
+  }
+
+  // Resume (attaching in the first message this time): same session, same
+  // calibration state, counters carry on.
+  StreamClient resumed(stub(), open.session_id(), open.resume_token(), /*use_metadata=*/false);
+  ASSERT_TRUE(resumed.WaitForCount(1));  // the attach acknowledgement
+  v1::PoseOut ack = resumed.replies()[0];
+  EXPECT_FALSE(ack.has_pose());
+  EXPECT_EQ(ack.status().code(), 0);
+  EXPECT_EQ(ack.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  const float progress_before = ack.calibration_progress();
+  EXPECT_GT(progress_before, 0.0f);
+  for (int i = 20; i < 40; ++i) {
+    ASSERT_TRUE(resumed.Write(in.frames[i]));
+    ASSERT_TRUE(resumed.WaitForCount(i - 20 + 2));
+  }
+  std::vector<v1::PoseOut> replies = resumed.replies();
+  EXPECT_EQ(replies.back().seq(), 39u);
+  EXPECT_EQ(replies.back().status().code(), 0);
+  EXPECT_GT(replies.back().calibration_progress(), progress_before);
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.state(), v1::SESSION_STATE_CALIBRATING);
+  EXPECT_EQ(info.frames_received(), 40u);
+  EXPECT_EQ(info.streams_attached(), 2u);
+}
+
+TEST_F(ServiceTest, NewerStreamTakesOverTheSession) {
+  Start();
+  SynthInput in = MakeSynthInput(32, 4);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  StreamClient first(stub(), open.session_id(), open.resume_token());
+  ASSERT_TRUE(first.Write(in.frames[0]));
+  ASSERT_TRUE(first.WaitForCount(1));
+  StreamClient second(stub(), open.session_id(), open.resume_token());
+  grpc::Status s = first.Finish();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::ABORTED);
+  EXPECT_THAT(s.error_message(), HasSubstr("superseded"));
+  ASSERT_TRUE(second.Write(in.frames[1]));
+  ASSERT_TRUE(second.WaitForCount(1));
+  EXPECT_EQ(second.replies()[0].status().code(), 0);
+}
+
+TEST_F(ServiceTest, NewestFrameWinsUnderAFloodingClient) {
+  ServerOptions options = TestOptions();
+  options.test_lift_delay = absl::Milliseconds(20);  // the session lifts ~50 frames/s
+  Start(options);
+  SynthInput in = MakeSynthInput(41, 100);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  const absl::Time t0 = absl::Now();
+  for (const v1::FrameIn& f : in.frames) ASSERT_TRUE(stream.Write(f));  // as fast as possible
+  const absl::Duration send_time = absl::Now() - t0;
+  stream.WritesDone();
+  ASSERT_TRUE(stream.Finish().ok());
+  std::vector<v1::PoseOut> replies = stream.replies();
+  ASSERT_FALSE(replies.empty());
+  // Far fewer lifts than frames, never a backlog: about send_time / 20 ms,
+  // plus the one in flight and the one waiting.
+  EXPECT_LT(replies.size(), 50u) << "sent 100 frames in " << send_time;
+  // The newest frame always wins its slot: the last frame is answered.
+  EXPECT_EQ(replies.back().seq(), 99u);
+  // Replies in increasing seq order; drops counted and reported.
+  for (size_t i = 1; i < replies.size(); ++i) EXPECT_GT(replies[i].seq(), replies[i - 1].seq());
+  EXPECT_EQ(replies.back().frames_dropped() + replies.size(), 100u);
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.frames_received(), 100u);
+  EXPECT_EQ(info.frames_dropped() + info.frames_lifted(), 100u);
+}
+
+TEST_F(ServiceTest, MalformedFramesGetPreciseStatusesAndTheStreamLivesOn) {
+  Start();
+  SynthInput in = MakeSynthInput(51, 2);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+
+  struct Case {
+    std::function<void(v1::FrameIn*)> mutate;
+    std::string expect;
+  };
+  std::vector<Case> cases = {
+      {[](v1::FrameIn* f) { f->mutable_keypoints(3)->set_joint(27); }, "keypoints[3].joint"},
+      {[](v1::FrameIn* f) { f->mutable_keypoints(5)->set_joint(4); }, "listed twice"},
+      {[](v1::FrameIn* f) { f->mutable_keypoints(2)->set_u_px(std::nan("")); },
+       "keypoints[2].u_px"},
+      {[](v1::FrameIn* f) { f->mutable_keypoints(7)->set_v_px(INFINITY); }, "keypoints[7].v_px"},
+      {[](v1::FrameIn* f) { f->mutable_keypoints(1)->set_confidence(1.5f); },
+       "keypoints[1].confidence"},
+      {[](v1::FrameIn* f) { f->mutable_keypoints()->DeleteSubrange(kThumbTip, 1); },
+       "missing required joint 4 (thumb_tip)"},
+      {[](v1::FrameIn* f) { f->clear_keypoints(); }, "missing required joint 0"},
+  };
+  uint64_t seq = 100;
+  for (const Case& c : cases) {
+    v1::FrameIn f = in.frames[0];
+    f.set_seq(seq);
+    c.mutate(&f);
+    ASSERT_TRUE(stream.Write(f));
+    ASSERT_TRUE(stream.WaitUntil([seq](const std::vector<v1::PoseOut>& r) {
+      return !r.empty() && r.back().seq() == seq;
+    })) << c.expect;
+    const v1::PoseOut reply = stream.replies().back();
+    EXPECT_EQ(reply.status().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT))
+        << c.expect;
+    EXPECT_THAT(reply.status().message(), HasSubstr(c.expect));
+    EXPECT_FALSE(reply.has_pose());
+    ++seq;
+  }
+  // The stream and the session are fine: a good frame lifts.
+  v1::FrameIn good = in.frames[1];
+  good.set_seq(seq);
+  ASSERT_TRUE(stream.Write(good));
+  ASSERT_TRUE(stream.WaitUntil(
+      [seq](const std::vector<v1::PoseOut>& r) { return !r.empty() && r.back().seq() == seq; }));
+  EXPECT_EQ(stream.replies().back().status().code(), 0);
+  EXPECT_EQ(stream.replies().back().pose().joints_size(), kNumJoints);
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.frames_failed(), cases.size());
+  EXPECT_EQ(info.frames_lifted(), 1u);
+}
+
+grpc::Status TryOpen(v1::HandLift::Stub* stub, const v1::OpenSessionRequest& req) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+  v1::OpenSessionResponse resp;
+  return stub->OpenSession(&ctx, req, &resp);
+}
+
+TEST_F(ServiceTest, BadSessionRequestsNameTheField) {
+  Start();
+  SynthInput in = MakeSynthInput(61, 1);
+  const v1::OpenSessionRequest good = OpenRequest(in);
+  struct Case {
+    std::function<void(v1::OpenSessionRequest*)> mutate;
+    std::string field;
+  };
+  std::vector<Case> cases = {
+      {[](v1::OpenSessionRequest* r) { r->clear_camera(); }, "camera: required"},
+      {[](v1::OpenSessionRequest* r) { r->mutable_camera()->set_fx(0); }, "camera.fx"},
+      {[](v1::OpenSessionRequest* r) { r->mutable_camera()->set_fy(-3); }, "camera.fy"},
+      {[](v1::OpenSessionRequest* r) { r->mutable_camera()->set_cx(NAN); }, "camera.cx"},
+      {[](v1::OpenSessionRequest* r) { r->set_handedness(v1::HANDEDNESS_UNSPECIFIED); },
+       "handedness"},
+      {[](v1::OpenSessionRequest* r) { r->set_layout(static_cast<v1::KeypointLayout>(7)); },
+       "layout"},
+      {[](v1::OpenSessionRequest* r) { r->set_user_id("bob smith"); }, "user_id"},
+      {[](v1::OpenSessionRequest* r) { r->set_user_id(std::string(200, 'a')); }, "user_id"},
+      {[](v1::OpenSessionRequest* r) { r->mutable_calibration()->set_known_kappa_index_m(86); },
+       "calibration.known_kappa_index_m"},
+      {[](v1::OpenSessionRequest* r) { r->mutable_calibration()->set_duration_s(-1); },
+       "calibration.duration_s"},
+      {[](v1::OpenSessionRequest* r) {
+         r->mutable_calibration()->set_mode(static_cast<v1::CalibrationMode>(9));
+       },
+       "calibration.mode"},
+      {[](v1::OpenSessionRequest* r) {
+         ProfileToProto(HandProfile::DefaultAdult(), r->mutable_profile());
+         r->mutable_profile()->mutable_bone_length_m()->RemoveLast();
+       },
+       "profile.bone_length_m"},
+      {[](v1::OpenSessionRequest* r) {
+         ProfileToProto(HandProfile::DefaultAdult(), r->mutable_profile());
+         r->mutable_profile()->set_kappa_index_m(-0.08);
+       },
+       "profile"},
+      {[](v1::OpenSessionRequest* r) {
+         ProfileToProto(HandProfile::DefaultAdult(Handedness::kLeft), r->mutable_profile());
+       },
+       "profile.handedness"},
+  };
+  for (const Case& c : cases) {
+    v1::OpenSessionRequest req = good;
+    c.mutate(&req);
+    grpc::Status s = TryOpen(stub(), req);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT)
+        << c.field << ": " << s.error_message();
+    EXPECT_THAT(s.error_message(), HasSubstr(c.field));
+  }
+  // None of them left a session behind; the good request still works.
+  EXPECT_EQ(ts_->server->registry().size(), 0);
+  EXPECT_TRUE(TryOpen(stub(), good).ok());
+}
+
+TEST_F(ServiceTest, OversizedMessageIsRefusedAndTheSessionSurvives) {
+  ServerOptions options = TestOptions();
+  options.max_message_bytes = 4096;
+  Start(options);
+  SynthInput in = MakeSynthInput(71, 3);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  {
+    StreamClient stream(stub(), open.session_id(), open.resume_token());
+    ASSERT_TRUE(stream.Write(in.frames[0]));
+    ASSERT_TRUE(stream.WaitForCount(1));
+    v1::FrameIn huge = in.frames[1];
+    while (huge.ByteSizeLong() <= 4096) {
+      *huge.add_keypoints() = in.frames[1].keypoints(0);
+    }
+    stream.Write(huge);
+    grpc::Status s = stream.Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  }
+  // Unary calls are limited the same way.
+  {
+    v1::LiftRequest big;
+    *big.mutable_camera() = in.camera;
+    big.set_handedness(v1::HANDEDNESS_RIGHT);
+    for (int i = 0; i < 20; ++i) *big.add_frames() = in.frames[0];
+    grpc::ClientContext ctx;
+    v1::LiftResponse resp;
+    EXPECT_EQ(stub()->Lift(&ctx, big, &resp).error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  }
+  ASSERT_TRUE(WaitForSession(stub(), open, [](const v1::SessionInfo& i) {
+    return i.state() == v1::SESSION_STATE_DETACHED;
+  }));
+  StreamClient resumed(stub(), open.session_id(), open.resume_token());
+  ASSERT_TRUE(resumed.Write(in.frames[2]));
+  ASSERT_TRUE(resumed.WaitForCount(1));
+  EXPECT_EQ(resumed.replies()[0].status().code(), 0);
+  EXPECT_EQ(resumed.replies()[0].seq(), 2u);
+}
+
+TEST_F(ServiceTest, MaxSessionsAndIdleExpiry) {
+  ServerOptions options = TestOptions();
+  options.max_sessions = 2;
+  options.idle_timeout = absl::Milliseconds(300);
+  Start(options);
+  SynthInput in = MakeSynthInput(81, 1);
+  v1::OpenSessionResponse a = MustOpen(stub(), OpenRequest(in));
+  v1::OpenSessionResponse b = MustOpen(stub(), OpenRequest(in));
+  grpc::Status s = TryOpen(stub(), OpenRequest(in));
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_THAT(s.error_message(), HasSubstr("max-sessions"));
+  // Idle sessions expire and free their slots.
+  absl::SleepFor(absl::Milliseconds(700));  // > timeout + one reaper period
+  v1::SessionInfo info;
+  EXPECT_EQ(GetSession(stub(), a, &info).error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(GetSession(stub(), b, &info).error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_TRUE(TryOpen(stub(), OpenRequest(in)).ok());
+}
+
+TEST_F(ServiceTest, BatchLiftAndProfileRpcs) {
+  Start();
+  SynthInput in = MakeSynthInput(91, 12);
+  // Profile CRUD.
+  {
+    grpc::ClientContext ctx;
+    v1::GetProfileRequest req;
+    req.set_user_id("carol");
+    v1::GetProfileResponse resp;
+    EXPECT_EQ(stub()->GetProfile(&ctx, req, &resp).error_code(), grpc::StatusCode::NOT_FOUND);
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::PutProfileRequest req;
+    req.set_user_id("carol");
+    ProfileToProto(in.sequence.profile, req.mutable_profile());
+    req.mutable_profile()->clear_rest_direction_rad();
+    v1::PutProfileResponse resp;
+    grpc::Status s = stub()->PutProfile(&ctx, req, &resp);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(s.error_message(), HasSubstr("profile.rest_direction_rad"));
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::PutProfileRequest req;
+    req.set_user_id("carol");
+    ProfileToProto(in.sequence.profile, req.mutable_profile());
+    v1::PutProfileResponse resp;
+    ASSERT_TRUE(stub()->PutProfile(&ctx, req, &resp).ok());
+  }
+  // Batch lift with the stored profile: exact 2D lifts close to the truth;
+  // a broken frame gets its own status.
+  v1::LiftRequest lift;
+  *lift.mutable_camera() = in.camera;
+  lift.set_handedness(HandednessToProto(in.sequence.profile.handedness));
+  lift.set_user_id("carol");
+  lift.set_sequence(true);
+  for (const v1::FrameIn& f : in.frames) *lift.add_frames() = f;
+  lift.mutable_frames(5)->mutable_keypoints(0)->set_u_px(NAN);
+  {
+    grpc::ClientContext ctx;
+    v1::LiftResponse resp;
+    ASSERT_TRUE(stub()->Lift(&ctx, lift, &resp).ok());
+    ASSERT_EQ(resp.poses_size(), lift.frames_size());
+    for (int i = 0; i < resp.poses_size(); ++i) {
+      const v1::PoseOut& p = resp.poses(i);
+      EXPECT_EQ(p.seq(), static_cast<uint64_t>(i));
+      EXPECT_EQ(p.profile_source(), v1::PROFILE_SOURCE_STORED);
+      if (i == 5) {
+        EXPECT_EQ(p.status().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+        EXPECT_THAT(p.status().message(), HasSubstr("keypoints[0].u_px"));
+        continue;
+      }
+      ASSERT_EQ(p.status().code(), 0) << p.status().message();
+      EXPECT_LT(JointError(p.pose(), in.sequence.joints[i]), 0.005) << "frame " << i;
+    }
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::DeleteProfileRequest req;
+    req.set_user_id("carol");
+    v1::DeleteProfileResponse resp;
+    ASSERT_TRUE(stub()->DeleteProfile(&ctx, req, &resp).ok());
+    EXPECT_TRUE(resp.existed());
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::LiftResponse resp;
+    grpc::Status s = stub()->Lift(&ctx, lift, &resp);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND);
+  }
+  {
+    grpc::ClientContext ctx;
+    v1::DeleteProfileRequest req;
+    req.set_user_id("carol");
+    v1::DeleteProfileResponse resp;
+    ASSERT_TRUE(stub()->DeleteProfile(&ctx, req, &resp).ok());
+    EXPECT_FALSE(resp.existed());
+  }
+}
+
+TEST_F(ServiceTest, GracefulShutdownAnswersInFlightFrames) {
+  ServerOptions options = TestOptions();
+  options.test_lift_delay = absl::Milliseconds(300);
+  Start(options);
+  EXPECT_EQ(HealthStatus(ts_->channel, ""), kHealthServing);
+  EXPECT_EQ(HealthStatus(ts_->channel, "handlift.v1.HandLift"), kHealthServing);
+  SynthInput in = MakeSynthInput(101, 2);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  ASSERT_TRUE(stream.Write(in.frames[0]));  // in flight (300 ms)
+  ASSERT_TRUE(stream.Write(in.frames[1]));  // waiting in the slot
+  absl::SleepFor(absl::Milliseconds(50));
+  std::thread shutdown([&] { ts_->server->Shutdown(absl::Seconds(5)); });
+  absl::SleepFor(absl::Milliseconds(100));
+  // Draining: health says NOT_SERVING while the frames are still answered.
+  EXPECT_EQ(HealthStatus(ts_->channel, ""), kHealthNotServing);
+  grpc::Status s = stream.Finish();
+  shutdown.join();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAVAILABLE) << s.error_message();
+  std::vector<v1::PoseOut> replies = stream.replies();
+  ASSERT_EQ(replies.size(), 2u);
+  EXPECT_EQ(replies[0].seq(), 0u);
+  EXPECT_EQ(replies[0].status().code(), 0);
+  EXPECT_EQ(replies[1].seq(), 1u);
+  EXPECT_EQ(replies[1].status().code(), 0);
+}
+
+TEST_F(ServiceTest, MetricsHealthAndEcho) {
+  ServerOptions options = TestOptions();
+  options.metrics_listen = "127.0.0.1:0";
+  options.echo = true;
+  Start(options);
+  ASSERT_GT(ts_->server->metrics_port(), 0);
+  SynthInput in = MakeSynthInput(111, 5);
+  v1::OpenSessionResponse open =
+      MustOpen(stub(), OpenRequest(in, "dave", v1::CALIBRATION_MODE_AUTO));
+  EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_TRACKING);  // echo never calibrates
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  for (int i = 0; i < 5; ++i) ASSERT_TRUE(stream.Write(in.frames[i]));
+  ASSERT_TRUE(stream.WaitForCount(5));
+  for (const v1::PoseOut& r : stream.replies()) {
+    EXPECT_EQ(r.status().code(), 0);
+    EXPECT_EQ(r.pose().joints_size(), kNumJoints);
+    EXPECT_EQ(r.lift_time_us(), 0u);
+  }
+  const std::string metrics = HttpGet(ts_->server->metrics_port(), "/metrics");
+  EXPECT_THAT(metrics, HasSubstr("handlift_frames_received_total 5"));
+  EXPECT_THAT(metrics, HasSubstr("handlift_frames_lifted_total 5"));
+  EXPECT_THAT(metrics, HasSubstr("handlift_sessions_active 1"));
+  EXPECT_THAT(metrics, HasSubstr("handlift_lift_seconds_bucket"));
+  EXPECT_THAT(metrics, HasSubstr("handlift_streams_active 1"));
+}
+
+}  // namespace
+}  // namespace handlift::server::testing
+
+namespace handlift::server::testing {
+namespace {
+
+TEST_F(ServiceTest, ShutdownDoesNotWaitForIdleClients) {
+  Start();
+  SynthInput in = MakeSynthInput(121, 2);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  {
+    StreamClient stream(stub(), open.session_id(), open.resume_token());
+    ASSERT_TRUE(stream.Write(in.frames[0]));
+    ASSERT_TRUE(stream.WaitForCount(1));
+    stream.WritesDone();
+    ASSERT_TRUE(stream.Finish().ok());
+  }
+  // A connected, idle channel and a detached session: nothing to wait for.
+  const absl::Time t0 = absl::Now();
+  ts_->server->Shutdown(absl::Seconds(5));
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(1));
+}
+
+}  // namespace
+}  // namespace handlift::server::testing
