@@ -162,21 +162,26 @@ class FrameSolver {
     const int n = WeakPerspectiveInit(r, o);
     for (int i = 0; i < n; ++i) add(RefinePalm(r[i], o[i]));
     // The palm's residual tells the noise level (its 2n - 6 degrees of
-    // freedom); the tilt prior is then weighed by it and the palms refit.
-    if (options_.tilt_prior > 0 && !candidates.empty()) {
+    // freedom). The priors are weighed by it, as MAP weights are: exact input
+    // is barely biased, noisy input is steadied. The palms are refit with
+    // the tilt prior.
+    if (!candidates.empty()) {
       double best_palm = std::numeric_limits<double>::infinity();
       for (const PalmSolution& c : candidates) best_palm = std::min(best_palm, c.cost);
       const Eigen::Vector3d* pts[6];
       int joints[6];
       const int dof = 2 * PalmPoints(pts, joints) - 6;
-      const double sigma = std::min(10.0, std::sqrt(best_palm / dof));
+      const double sigma = std::clamp(std::sqrt(best_palm / dof), kMinNoisePx, kMaxNoisePx);
+      prior_w_ = std::pow(options_.prior_px * sigma, 2);
       tilt_w_ = options_.tilt_prior * sigma;
-      std::vector<PalmSolution> refit;
-      refit.swap(candidates);
-      for (const PalmSolution& c : refit) {
-        PalmSolution again = RefinePalm(c.rotation, c.wrist, 4);
-        again.iterations += c.iterations;
-        add(again);
+      if (tilt_w_ > 0) {
+        std::vector<PalmSolution> refit;
+        refit.swap(candidates);
+        for (const PalmSolution& c : refit) {
+          PalmSolution again = RefinePalm(c.rotation, c.wrist, 4);
+          again.iterations += c.iterations;
+          add(again);
+        }
       }
     }
 
@@ -215,7 +220,10 @@ class FrameSolver {
 
  private:
   static constexpr double kTemporalPxPerRad = 5.0;
-  static constexpr int kJointIterations = 3;
+  // Noise estimates are kept within these (pixels): the floor keeps the
+  // priors as tie-breakers where the data say nothing at all.
+  static constexpr double kMinNoisePx = 0.1;
+  static constexpr double kMaxNoisePx = 10.0;
   static constexpr int kJointParams = 28;
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
 
@@ -616,7 +624,7 @@ class FrameSolver {
     HandPose pose = sol->pose;
     double cost = TotalCost(pose, nullptr, nullptr);
     double mu = 1e-3;
-    for (int it = 0; it < kJointIterations; ++it) {
+    for (int it = 0; it < options_.max_iterations; ++it) {
       Eigen::Matrix<double, kN, kN> h = Eigen::Matrix<double, kN, kN>::Zero();
       Eigen::Matrix<double, kN, 1> g = Eigen::Matrix<double, kN, 1>::Zero();
       const Joints3 q = ForwardKinematics(profile_, palm_, pose);
@@ -839,7 +847,7 @@ class FrameSolver {
   const Observations& obs_;
   const HandPose* previous_;
   const ImageModel model_;
-  const double prior_w_;
+  double prior_w_;  // prior_px times the frame's noise estimate, squared
   Eigen::Vector3d palm_centroid_;
   double tilt_w_ = 0;  // tilt_prior times the noise estimated for this frame
 };

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <numbers>
 #include <random>
 #include <sstream>
 
@@ -24,6 +25,10 @@ SynthSequence Sequence(uint64_t seed, Handedness hand = Handedness::kRight,
   o.frames = frames;
   o.handedness = hand;
   o.camera = cam;
+  // Clearly non-ambiguous poses (§2.4): planes and rays at least 15 degrees
+  // apart, so exact input determines the pose.
+  o.min_finger_plane_angle = 15 * std::numbers::pi / 180;
+  o.min_wrist_plane_angle = 15 * std::numbers::pi / 180;
   auto s = MakeSequence(o);
   EXPECT_TRUE(s.ok()) << s.status();
   return *std::move(s);
@@ -113,8 +118,8 @@ TEST(LifterTest, AllJointsAreAtLeastAsAccurateAsEleven) {
 }
 
 TEST(LifterTest, LeftHandsLiftLikeMirroredRightHands) {
-  const SynthSequence right = Sequence(8, Handedness::kRight, SynthCamera::kFrontal, 40);
-  const SynthSequence left = Sequence(8, Handedness::kLeft, SynthCamera::kFrontal, 40);
+  const SynthSequence right = Sequence(8, Handedness::kRight, SynthCamera::kEgocentric, 40);
+  const SynthSequence left = Sequence(8, Handedness::kLeft, SynthCamera::kEgocentric, 40);
   ASSERT_EQ(left.profile.handedness, Handedness::kLeft);
   const Lifter lr = MakeLifter(right.profile);
   const Lifter ll = MakeLifter(left.profile);
@@ -124,7 +129,8 @@ TEST(LifterTest, LeftHandsLiftLikeMirroredRightHands) {
     ASSERT_TRUE(a.ok() && b.ok());
     for (int j = 0; j < kNumJoints; ++j) {
       if ((b->flags & 0xffffu) == 0) {
-        EXPECT_LT((b->joints[j] - left.joints[n][j]).norm(), 1e-3) << JointName(j);
+        EXPECT_LT((b->joints[j] - left.joints[n][j]).norm(), 1e-3)
+            << JointName(j) << " frame " << n << " residual " << b->residual_px << " px";
       }
       EXPECT_LT((MirrorX(a->joints[j]) - b->joints[j]).norm(), 1e-6);
     }

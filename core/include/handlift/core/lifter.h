@@ -61,9 +61,12 @@ struct LiftOptions {
   double tolerance_px = 1e-3;        // stop when the update moves < this
   bool use_all_joints = true;        // use PIP/DIP/CMC when present
   // Weight of the "least bent" prior (the paper's l1 choice) against the
-  // reprojection error when the tip ray leaves the pose undetermined:
-  // a bend of 1 rad costs as much as `prior_px` pixels of reprojection error.
-  double prior_px = 0.5;
+  // reprojection error, for what the keypoints leave undetermined (a tip's
+  // depth along its ray, with 11 keypoints): a bend of 1 rad from straight
+  // (in a sequence: from the previous frame) costs as much as prior_px times
+  // sigma pixels, sigma being the frame's pixel noise estimated from the
+  // palm's residual (at least 0.1 px).
+  double prior_px = 0.3;
   // Strength of the "least tilted palm" prior. Near a fronto-parallel view
   // the 2D of a small planar palm hardly tells its tilt (foreshortening is
   // second order in the angle), and image noise biases the fit toward
