@@ -14,6 +14,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/types/span.h"
 #include "handlift/core/camera.h"
 #include "handlift/core/hand_profile.h"
 #include "handlift/core/lifter.h"
@@ -68,6 +69,15 @@ class Calibrator {
   // allow one (too few usable frames, all ambiguous, ...).
   virtual absl::StatusOr<CalibrationResult> Solve() = 0;
 };
+
+// Convenience for a batch: Create(), AddFrame() for every frame in order,
+// Solve(). Errors: those of Create() and Solve(); InvalidArgument naming the
+// frame index for a frame AddFrame() refuses.
+absl::StatusOr<CalibrationResult> CalibrateFrom2D(absl::Span<const Keypoints2D> frames,
+                                                  const CameraIntrinsics& camera,
+                                                  Handedness handedness,
+                                                  const HandProfile& initial,
+                                                  const CalibratorOptions& options = {});
 
 }  // namespace handlift
 
