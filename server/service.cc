@@ -62,6 +62,13 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     }
     const auto& md = ctx_->client_metadata();
     auto id_it = md.find(kSessionIdKey);
+    // A call cancelled before we got to it (a client that gave up on it and
+    // resumed on a newer stream) must not take the session from the newer
+    // stream, whose start gRPC may have dispatched first.
+    if (id_it != md.end() && ctx_->IsCancelled()) {
+      EndStream(grpc::Status::CANCELLED);
+      return;
+    }
     if (id_it != md.end()) {
       auto token_it = md.find(kResumeTokenKey);
       std::string id(id_it->second.data(), id_it->second.size());

@@ -196,6 +196,7 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
       {
         absl::MutexLock lock(&mu_);
         in_flight_ = false;
+        ++frames_dropped_;
       }
       sink->Dropped();
     }
@@ -306,6 +307,7 @@ void Session::Process(Work work) {
       {
         absl::MutexLock lock(&mu_);
         in_flight_ = false;
+        ++frames_dropped_;
       }
       next_sink->Dropped();
     }
@@ -418,9 +420,13 @@ void Session::Close(const grpc::Status& status) {
     if (waiting_) {
       dropped = std::move(waiting_);
       waiting_.reset();
+      ++frames_dropped_;
     }
   }
-  if (dropped) dropped->sink->Dropped();
+  if (dropped) {
+    env_->metrics->FramesDropped(1);
+    dropped->sink->Dropped();
+  }
   if (sink) sink->EndStream(status);
 }
 

@@ -2,6 +2,7 @@
 // an ephemeral 127.0.0.1 port, real core lifting, synthetic hands.
 #include <atomic>
 #include <cmath>
+#include <random>
 #include <thread>
 
 #include <gmock/gmock.h>
@@ -623,6 +624,99 @@ TEST_F(ServiceTest, ShutdownDoesNotWaitForIdleClients) {
   const absl::Time t0 = absl::Now();
   ts_->server->Shutdown(absl::Seconds(5));
   EXPECT_LT(absl::Now() - t0, absl::Seconds(1));
+}
+
+}  // namespace
+}  // namespace handlift::server::testing
+
+namespace handlift::server::testing {
+namespace {
+
+// Many sessions at once, each stream flooding, cancelled, half-closed or
+// taken over at random, with malformed frames mixed in and calibrations
+// running: every session's books must balance (each frame received is
+// lifted, failed or dropped), and the drain must still be quick.
+TEST_F(ServiceTest, ChaosManySessionsKeepTheirBooks) {
+  ServerOptions options = TestOptions();
+  options.test_lift_delay = absl::Microseconds(300);
+  options.max_write_queue = 100000;  // no reply discards: exact books
+  Start(options);
+  SynthInput in = MakeSynthInput(131, 60);
+  constexpr int kSessions = 8;
+  std::vector<v1::OpenSessionResponse> sessions;
+  for (int k = 0; k < kSessions; ++k) {
+    sessions.push_back(MustOpen(stub(), OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, 25)));
+  }
+  std::atomic<int> bad_status{0};
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kSessions; ++k) {
+    threads.emplace_back([&, k] {
+      std::mt19937 rng(static_cast<unsigned>(k));
+      const v1::OpenSessionResponse& s = sessions[static_cast<size_t>(k)];
+      uint64_t seq = 0;
+      auto stream = std::make_unique<StreamClient>(stub(), s.session_id(), s.resume_token());
+      for (int round = 0; round < 6; ++round) {
+        const int n = 10 + static_cast<int>(rng() % 40);
+        for (int i = 0; i < n; ++i) {
+          v1::FrameIn f = in.frames[seq % in.frames.size()];
+          f.set_seq(seq++);
+          if (rng() % 8 == 0) f.mutable_keypoints(0)->set_joint(99);
+          if (!stream->Write(f)) break;
+        }
+        std::unique_ptr<StreamClient> next;
+        const unsigned action = rng() % 3;
+        if (action == 0) {
+          stream->Cancel();
+        } else if (action == 1) {
+          stream->WritesDone();
+        } else {
+          // Take over only once the old stream is surely attached (a reply
+          // came back): two live streams of one session racing to attach is
+          // a client bug, and which one wins is then up to gRPC's dispatch.
+          stream->WaitForCount(1, absl::Seconds(5));
+          next = std::make_unique<StreamClient>(stub(), s.session_id(), s.resume_token());
+        }
+        const grpc::StatusCode code = stream->Finish().error_code();
+        const grpc::StatusCode want = action == 0   ? grpc::StatusCode::CANCELLED
+                                      : action == 1 ? grpc::StatusCode::OK
+                                                    : grpc::StatusCode::ABORTED;
+        if (code != want) {
+          ++bad_status;
+          ADD_FAILURE() << "action " << action << ": got " << code << " "
+                        << stream->Finish().error_message();
+        }
+        stream = next ? std::move(next)
+                      : std::make_unique<StreamClient>(stub(), s.session_id(), s.resume_token());
+      }
+      stream->WritesDone();
+      if (!stream->Finish().ok()) {
+        ++bad_status;
+        ADD_FAILURE() << "last stream: " << stream->Finish().error_message();
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(bad_status.load(), 0);
+  // (Frames in flight when a stream is cancelled or superseded may never be
+  // read, or are refused to the old stream: they are not the session's.)
+  uint64_t lifted = 0, failed = 0;
+  for (const v1::OpenSessionResponse& s : sessions) {
+    v1::SessionInfo info;
+    const bool balanced = WaitForSession(stub(), s, [&info](const v1::SessionInfo& i) {
+      info = i;
+      return i.frames_received() == i.frames_lifted() + i.frames_failed() + i.frames_dropped();
+    });
+    EXPECT_TRUE(balanced) << info.ShortDebugString();
+    EXPECT_GT(info.frames_received(), 0u);
+    EXPECT_EQ(info.streams_attached(), 7u);
+    lifted += info.frames_lifted();
+    failed += info.frames_failed();
+  }
+  EXPECT_GT(lifted, 0u);
+  EXPECT_GT(failed, 0u);
+  const absl::Time t0 = absl::Now();
+  ts_->server->Shutdown(absl::Seconds(5));
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(2));
 }
 
 }  // namespace
