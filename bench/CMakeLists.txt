@@ -31,3 +31,7 @@ if(HANDLIFT_BUILD_SERVICE)
   target_link_libraries(handlift-loadgen PRIVATE handlift_loadgen_lib absl::strings handlift_warnings)
   install(TARGETS handlift-loadgen RUNTIME DESTINATION bin)
 endif()
+
+# --- Auto-calibration from 2D (issue 3): 120 frames calibrate, AddFrame, Solve ---
+add_executable(calibrate_bench calibrate_bench.cc)
+target_link_libraries(calibrate_bench PRIVATE handlift_core benchmark::benchmark handlift_warnings)

@@ -209,6 +209,7 @@ class CalibratorImpl : public Calibrator {
       replace = kept;
     } else {
       kept_[replace] = std::move(f);
+      ++replaced_;
     }
     UpdateDistances(replace);
     dirty_ = true;
@@ -282,7 +283,8 @@ class CalibratorImpl : public Calibrator {
                         " ambiguous (palm collapsed to a point or wrist ray in its circle's "
                         "plane, paper §2.4), ",
                         rejected_lift_, " could not be lifted, ", redundant_,
-                        " near-duplicates of kept frames");
+                        " near-duplicates of kept frames, ", replaced_,
+                        " kept then replaced by more varied ones");
   }
 
   // ---- Solve() pieces ----
@@ -316,7 +318,7 @@ class CalibratorImpl : public Calibrator {
   std::vector<double> dist_;  // max_frames x max_frames
   std::vector<double> nn_;
   int seen_ = 0, rejected_missing_ = 0, rejected_ambiguous_ = 0, rejected_lift_ = 0;
-  int redundant_ = 0, outliers_ = 0;
+  int redundant_ = 0, replaced_ = 0, outliers_ = 0;
   bool dirty_ = true;
   bool have_result_ = false;
   CalibrationResult result_;
