@@ -5,7 +5,8 @@
 // handlift::CalibrateFrom3D, N(0, sigma^2) pixel noise, every frame lifted
 // on its own (no warm start), single thread. Prints AUC (PCK 20-50 mm, 2 mm
 // steps, the 20 non-root joints; root-aligned and unaligned), mean errors
-// and frames/s of both, and the per-frame speed ratio.
+// and frames/s of both (by thread CPU time, robust on a shared machine, and
+// by the wall clock), and the per-frame speed ratio.
 //
 // The noise stream is the one `handlift eval` draws for the first sigma of
 // its list with the same --seed, so the Fast Lifting row can be checked
@@ -23,6 +24,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <fstream>
 #include <memory>
 #include <random>
@@ -88,10 +90,19 @@ struct Accuracy {
 struct MethodResult {
   std::string name;
   Accuracy accuracy;
+  // Per frame, by this thread's CPU time (what the method costs, whatever
+  // else the machine runs) and by the wall clock.
   double frames_per_s = 0;
   double us_per_frame = 0;
+  double wall_frames_per_s = 0;
   double mean_iterations = 0;
 };
+
+double ThreadCpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
 
 template <typename LiftFn>
 MethodResult Run(const std::string& name, const std::vector<Keypoints2D>& input,
@@ -99,18 +110,21 @@ MethodResult Run(const std::string& name, const std::vector<Keypoints2D>& input,
   MethodResult m;
   m.name = name;
   std::vector<absl::StatusOr<LiftResult>> out(input.size(), absl::UnknownError("not run"));
-  // Timed passes over all frames until min_time_s has passed (at least one).
+  // Timed passes over all frames until min_time_s of CPU time (at least one).
   int passes = 0;
-  double elapsed = 0;
-  while (passes == 0 || elapsed < min_time_s) {
+  double elapsed = 0, cpu = 0;
+  while (passes == 0 || cpu < min_time_s) {
     const auto t0 = std::chrono::steady_clock::now();
+    const double c0 = ThreadCpuSeconds();
     for (size_t i = 0; i < input.size(); ++i) out[i] = lift(input[i]);
+    cpu += ThreadCpuSeconds() - c0;
     elapsed += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     ++passes;
   }
   const double frames = static_cast<double>(input.size()) * passes;
-  m.frames_per_s = frames / elapsed;
-  m.us_per_frame = 1e6 * elapsed / frames;
+  m.frames_per_s = frames / cpu;
+  m.us_per_frame = 1e6 * cpu / frames;
+  m.wall_frames_per_s = frames / elapsed;
   double iterations = 0;
   for (size_t i = 0; i < input.size(); ++i) {
     if (out[i].ok()) {
@@ -261,21 +275,21 @@ int Main(int argc, char** argv) {
   results.push_back(Run(numeric ? "ceres_numeric" : "ceres", input, *gt, 0,
                         [&](const Keypoints2D& k) { return ceres->Lift(k, *camera); }));
 
-  std::printf("%-14s %11s %13s %10s %12s %8s %11s %10s %8s\n", "method", "AUC_aligned",
-              "AUC_unaligned", "err_al_mm", "err_unal_mm", "failed", "frames/s", "us/frame",
-              "iters");
+  std::printf("%-14s %11s %13s %10s %12s %7s %12s %11s %13s %7s\n", "method", "AUC_aligned",
+              "AUC_unaligned", "err_al_mm", "err_unal_mm", "failed", "frames/cpu-s",
+              "cpu-us/frm", "frames/wall-s", "iters");
   for (const MethodResult& m : results) {
-    std::printf("%-14s %11.4f %13.4f %10.2f %12.2f %8d %11.0f %10.1f %8.1f\n", m.name.c_str(),
-                m.accuracy.Auc(true), m.accuracy.Auc(false), m.accuracy.MeanMm(true),
-                m.accuracy.MeanMm(false), m.accuracy.failed, m.frames_per_s, m.us_per_frame,
-                m.mean_iterations);
+    std::printf("%-14s %11.4f %13.4f %10.2f %12.2f %7d %12.0f %11.1f %13.0f %7.1f\n",
+                m.name.c_str(), m.accuracy.Auc(true), m.accuracy.Auc(false),
+                m.accuracy.MeanMm(true), m.accuracy.MeanMm(false), m.accuracy.failed,
+                m.frames_per_s, m.us_per_frame, m.wall_frames_per_s, m.mean_iterations);
   }
   const double speedup = results[0].frames_per_s / results[1].frames_per_s;
   const double d_al = results[1].accuracy.Auc(true) - results[0].accuracy.Auc(true);
   const double d_un = results[1].accuracy.Auc(false) - results[0].accuracy.Auc(false);
-  std::printf("\nFast Lifting is %.0fx faster per frame than Ceres; Ceres AUC minus FL AUC: "
-              "aligned %+.4f, unaligned %+.4f\n",
-              speedup, d_al, d_un);
+  std::printf("\nFast Lifting is %.0fx faster per frame than Ceres (CPU time; %.0fx by the wall "
+              "clock); Ceres AUC minus FL AUC: aligned %+.4f, unaligned %+.4f\n",
+              speedup, results[0].wall_frames_per_s / results[1].wall_frames_per_s, d_al, d_un);
   if (!json.empty()) {
     std::ofstream f(json);
     f << absl::StrFormat("{\"dataset\":\"%s\",\"frames\":%zu,\"sigma_px\":%g,\"seed\":%d,"
@@ -285,10 +299,12 @@ int Main(int argc, char** argv) {
       const MethodResult& m = results[i];
       f << absl::StrFormat("%s{\"name\":\"%s\",\"auc_aligned\":%.6f,\"auc_unaligned\":%.6f,"
                            "\"mean_error_aligned_mm\":%.4f,\"mean_error_unaligned_mm\":%.4f,"
-                           "\"failed\":%d,\"frames_per_s\":%.2f,\"us_per_frame\":%.3f}",
+                           "\"failed\":%d,\"cpu_frames_per_s\":%.2f,\"cpu_us_per_frame\":%.3f,"
+                           "\"wall_frames_per_s\":%.2f,\"mean_iterations\":%.2f}",
                            i ? "," : "", m.name, m.accuracy.Auc(true), m.accuracy.Auc(false),
                            m.accuracy.MeanMm(true), m.accuracy.MeanMm(false), m.accuracy.failed,
-                           m.frames_per_s, m.us_per_frame);
+                           m.frames_per_s, m.us_per_frame, m.wall_frames_per_s,
+                           m.mean_iterations);
     }
     f << absl::StrFormat("],\"speedup\":%.2f}\n", speedup);
     if (!f) {

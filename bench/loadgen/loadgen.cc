@@ -424,6 +424,7 @@ absl::Status Validate(const LoadgenOptions& o) {
   if (!(o.warmup_s >= 0) || o.warmup_s > 3600) return bad("--warmup: must be in [0, 3600] s");
   if (!(o.warmup_max_s >= o.warmup_s)) return bad("--warmup-max: must be >= --warmup");
   if (!(o.drain_s >= 0) || o.drain_s > 600) return bad("--drain: must be in [0, 600] s");
+  if (!(o.ramp_s >= 0) || o.ramp_s > 3600) return bad("--ramp: must be in [0, 3600] s");
   if (o.channels < 1 || o.channels > 1024) return bad("--channels: must be in 1..1024");
   if (!(o.noise_px >= 0) || o.noise_px > 100) return bad("--noise-px: must be in [0, 100]");
   if (o.sequence_frames < 2 || o.sequence_frames > 100000) {
@@ -549,20 +550,29 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   };
 
   if (o.mode == Mode::kOpenLoop) {
-    // Session i's k-th frame is due at t0 + k T + i T / n: an even spread.
+    // Session i's k-th frame is due at t0 + k T + i T / n (an even spread),
+    // from its ramp start on.
+    const int64_t ramp_ns = static_cast<int64_t>(o.ramp_s * 1e9);
     for (int64_t event = 0;; ++event) {
       const int i = static_cast<int>(event % n);
       const int64_t k = event / n;
       const int64_t due = t0 + k * period + static_cast<int64_t>(i) * period / n;
       maybe_start_window(NowNs());
       if (due >= run.measure_end_ns.load()) break;
+      if (due - t0 < ramp_ns / n * i) continue;  // not started yet
       if (due > NowNs()) SleepUntilNs(due);
       streams[static_cast<size_t>(i)]->Schedule(due);
     }
   } else {
     SleepUntilNs(t0);
-    for (auto& s : streams) s->Prime();
+    size_t primed = 0;
     while (NowNs() < run.measure_end_ns.load()) {
+      // Sessions join on the ramp.
+      for (; primed < streams.size(); ++primed) {
+        const double at = n > 1 ? o.ramp_s * static_cast<double>(primed) / n : 0;
+        if (NowNs() < t0 + static_cast<int64_t>(at * 1e9)) break;
+        streams[primed]->Prime();
+      }
       maybe_start_window(NowNs());
       const int64_t end = run.measure_end_ns.load();
       SleepUntilNs(std::min(end, NowNs() + 5'000'000));

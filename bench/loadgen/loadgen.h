@@ -40,6 +40,9 @@ struct LoadgenOptions {
   double warmup_s = 5;
   bool warmup_until_calibrated = false;
   double warmup_max_s = 120;
+  // Session i starts streaming ramp_s * i / sessions after the first (0: all
+  // at once). The warm-up counts from the first session's start.
+  double ramp_s = 0;
   double duration_s = 10;  // the measured window
   double drain_s = 5;      // after the window: wait this long for replies
   int channels = 4;        // HTTP/2 connections; sessions round-robin over them

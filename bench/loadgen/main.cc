@@ -27,6 +27,7 @@ round-trip latency, throughput, drops, errors and calibration times.
   --warmup S                unmeasured start, seconds (default 5)
   --warmup-until-calibrated the measured window starts once every session has
                             finished calibrating (at most --warmup-max S, default 120)
+  --ramp S                  sessions join evenly over S seconds (default 0: all at once)
   --drain S                 wait for outstanding replies after the window (default 5)
   --channels N              HTTP/2 connections (default 4)
   --seed N                  session i is synthetic user N + i (default 1)
@@ -108,6 +109,8 @@ int main(int argc, char** argv) {
       if (o.warmup_max_s < o.warmup_s) o.warmup_max_s = o.warmup_s;
     } else if (a == "--warmup-max") {
       ok = dbl(&o.warmup_max_s);
+    } else if (a == "--ramp") {
+      ok = dbl(&o.ramp_s);
     } else if (a == "--drain") {
       ok = dbl(&o.drain_s);
     } else if (a == "--channels") {

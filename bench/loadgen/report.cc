@@ -148,6 +148,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"warmup_s", o.warmup_s},
                   {"warmup_until_calibrated", o.warmup_until_calibrated},
                   {"warmup_max_s", o.warmup_max_s},
+                  {"ramp_s", o.ramp_s},
                   {"duration_s", o.duration_s},
                   {"drain_s", o.drain_s},
                   {"channels", o.channels},
