@@ -25,7 +25,8 @@ namespace {
 
 constexpr char kUsage[] =
     R"(usage: handlift eval --dataset DIR [--hand right|left] [--sigma 0,3,5] [--joints fl11|all]
-                     [--profile P.json | --calibrate gt|2d] [--method fast] [--sequence]
+                     [--profile P.json | --calibrate gt|2d|2d-fl11] [--method fast]
+                     [--sequence]
                      [--frames N] [--seed S] [--out-dir D]
 
 The paper's protocol on DIR (joints3d.csv + camera.json): projects the ground
@@ -40,8 +41,10 @@ ground-truth root ("aligned") and as is ("unaligned").
                      (comma-separated for both; default fl11)
   --calibrate gt     profile fitted to the dataset's 3D ground truth (default;
                      the paper's FL^a)
-  --calibrate 2d     profile estimated from the noisy 2D keypoints, with kappa_I
-                     taken from the ground truth (the paper's FL^{a,e})
+  --calibrate 2d     profile estimated from the noisy 2D projections of all 21
+                     joints, kappa_I taken from the ground truth (the paper's
+                     FL^{a,e}), once per noise level; then lifted from --joints
+  --calibrate 2d-fl11  the same, the calibrator seeing only the 11 keypoints
   --profile P.json   a given profile instead
   --method NAME      the lifter: fast (Fast Lifting; default)
   --sequence         lift in order with warm start (default: every frame alone)
@@ -86,7 +89,7 @@ int Run(const std::vector<std::string>& args) {
   absl::StatusOr<std::vector<double>> sigmas = flags->DoubleList("sigma", "0,3,5", 0, 100);
   absl::StatusOr<std::vector<std::string>> joint_sets =
       flags->WordList("joints", "fl11", {"fl11", "all"});
-  absl::StatusOr<std::string> calibrate = flags->Choice("calibrate", "gt", {"gt", "2d"});
+  absl::StatusOr<std::string> calibrate = flags->Choice("calibrate", "gt", {"gt", "2d", "2d-fl11"});
   absl::StatusOr<std::string> method = flags->Choice("method", "fast", kEvalMethods);
   absl::StatusOr<int64_t> max_frames = flags->Int("frames", 0, 1, INT32_MAX);
   absl::StatusOr<int64_t> seed = flags->Int("seed", 1, 0, INT64_MAX);
@@ -129,7 +132,7 @@ int Run(const std::vector<std::string>& args) {
   // The profile, unless it is estimated per noise level from the 2D.
   HandProfile profile;
   std::string profile_note;
-  const bool calibrate_2d = !flags->Has("profile") && *calibrate == "2d";
+  const bool calibrate_2d = !flags->Has("profile") && *calibrate != "gt";
   if (flags->Has("profile")) {
     absl::StatusOr<HandProfile> p = LoadProfile(*flags, *hand, &profile_note);
     if (!p.ok()) return DataError(kCommand, p.status());
@@ -162,8 +165,9 @@ int Run(const std::vector<std::string>& args) {
     std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
     known_kappa_index = d[d.size() / 2];
     profile_note = absl::StrFormat(
-        "estimated from the noisy 2D per row (kappa_I = %.1f mm from the ground truth)",
-        1000 * known_kappa_index);
+        "estimated per noise level from the noisy 2D of %s (kappa_I = %.1f mm from the ground "
+        "truth)",
+        *calibrate == "2d" ? "all 21 joints" : "the 11 input keypoints", 1000 * known_kappa_index);
   }
 
   std::printf("handlift eval: %s, %zu frames, %s hand, method %s, %s\nprofile: %s\n",
@@ -185,30 +189,36 @@ int Run(const std::vector<std::string>& args) {
         noisy[i].Set(j, px);
       }
     }
+    // The profile of this noise level (FL^{a,e}: from its 2D alone).
+    HandProfile sigma_profile = profile;
+    std::string note;
+    if (calibrate_2d) {
+      CalibratorOptions options;
+      options.known_kappa_index_m = known_kappa_index;
+      absl::StatusOr<std::unique_ptr<Calibrator>> cal =
+          Calibrator::Create(*camera, *hand, HandProfile::DefaultAdult(*hand), options);
+      if (!cal.ok()) return DataError(kCommand, cal.status());
+      for (Keypoints2D k : noisy) {
+        if (*calibrate == "2d-fl11") k.present = RequiredJointsMask();
+        (*cal)->AddFrame(k).IgnoreError();  // refused frames just do not count
+      }
+      absl::StatusOr<CalibrationResult> r = (*cal)->Solve();
+      if (!r.ok()) {
+        return DataError(kCommand, absl::FailedPreconditionError(absl::StrFormat(
+                                       "calibration from the 2D (sigma %g) failed: %s", sigma,
+                                       r.status().message())));
+      }
+      sigma_profile = r->profile;
+      note = absl::StrFormat("calibrated from %d frames, confidence %.2f", r->frames_used,
+                             r->confidence);
+    }
     for (const std::string& joints : *joint_sets) {
-      Row row{sigma, joints, {}, 0, ""};
+      Row row{sigma, joints, {}, 0, note};
       std::vector<Keypoints2D> input = noisy;
       if (joints == "fl11") {
         for (Keypoints2D& k : input) k.present = RequiredJointsMask();
       }
-      HandProfile row_profile = profile;
-      if (calibrate_2d) {
-        CalibratorOptions options;
-        options.known_kappa_index_m = known_kappa_index;
-        absl::StatusOr<std::unique_ptr<Calibrator>> cal =
-            Calibrator::Create(*camera, *hand, HandProfile::DefaultAdult(*hand), options);
-        if (!cal.ok()) return DataError(kCommand, cal.status());
-        for (const Keypoints2D& k : input) (*cal)->AddFrame(k).IgnoreError();
-        absl::StatusOr<CalibrationResult> r = (*cal)->Solve();
-        if (!r.ok()) {
-          return DataError(kCommand, absl::FailedPreconditionError(absl::StrFormat(
-                                         "calibration from the 2D (sigma %g, %s) failed: %s", sigma,
-                                         joints, r.status().message())));
-        }
-        row_profile = r->profile;
-        row.note = absl::StrFormat("calibrated from %d frames, confidence %.2f", r->frames_used,
-                                   r->confidence);
-      }
+      const HandProfile& row_profile = sigma_profile;
       absl::StatusOr<std::unique_ptr<EvalMethod>> m =
           MakeEvalMethod(*method, row_profile, *camera, sequence);
       if (!m.ok()) return DataError(kCommand, m.status());
