@@ -21,6 +21,11 @@ target_compile_options(handlift_warnings INTERFACE -Wall -Wextra -Werror)
 if(HANDLIFT_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+  # GCC 12 at -O1 with the sanitizers reports maybe-uninitialized inside
+  # Eigen's own out-of-line product temporaries (AssignEvaluator.h), a false
+  # positive of the instrumented code; the Release build keeps the warning
+  # as an error, so our code is still checked for it.
+  target_compile_options(handlift_warnings INTERFACE -Wno-maybe-uninitialized)
 endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
