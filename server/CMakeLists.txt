@@ -1,14 +1,6 @@
 # handlift_server_lib: the service (tests run it in-process); handlift-server:
 # the binary. A thin adapter over handlift_core: proto <-> core conversion in
 # convert.cc only.
-# Sessions calibrate with core's Calibrator (issue 3). Until its source has
-# landed in core/src the server cannot link, so its targets are skipped
-# rather than breaking the build. (Temporary: remove once it has landed.)
-if(NOT EXISTS ${PROJECT_SOURCE_DIR}/core/src/calibrator.cc)
-  message(STATUS "handlift: core/src/calibrator.cc not present yet; skipping server/")
-  return()
-endif()
-
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED GLOBAL)  # GLOBAL: tests/server inspect the database
 

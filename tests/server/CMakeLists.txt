@@ -1,9 +1,6 @@
 # Service tests: unit tests of the server's parts, in-process integration
 # tests (a real gRPC server on 127.0.0.1, ephemeral port) and tests of the
 # spawned handlift-server binary.
-if(NOT TARGET handlift_server_lib)
-  return()  # see server/CMakeLists.txt
-endif()
 add_library(handlift_server_test_util STATIC server_test_util.cc)
 target_link_libraries(handlift_server_test_util PUBLIC handlift_server_lib GTest::gtest
                       PRIVATE handlift_warnings)
