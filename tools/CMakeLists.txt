@@ -14,7 +14,7 @@ find_package(Threads REQUIRED)
 target_link_libraries(handlift_tools_lib
   PUBLIC handlift_core handlift_io absl::status absl::statusor absl::strings absl::str_format
          Threads::Threads
-  PRIVATE handlift_warnings)
+  PRIVATE handlift_ceres handlift_warnings)
 
 add_executable(handlift src/main.cc)
 target_link_libraries(handlift PRIVATE handlift_tools_lib handlift_warnings)

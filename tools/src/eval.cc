@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "handlift/ceres_lifter.h"
 
 namespace handlift::tools {
 
@@ -68,6 +70,30 @@ class FastMethod : public EvalMethod {
   bool use_sequence_;
 };
 
+// The Ceres reference lifter (tools/ceres); in sequence mode the previous
+// frame's pose is its warm start.
+class CeresMethod : public EvalMethod {
+ public:
+  CeresMethod(CeresLifter lifter, const CameraIntrinsics& camera, bool sequence)
+      : lifter_(std::move(lifter)), camera_(camera), use_sequence_(sequence) {}
+  absl::StatusOr<Joints3> Lift(const Keypoints2D& keypoints) override {
+    absl::StatusOr<LiftResult> r =
+        lifter_.Lift(keypoints, camera_, use_sequence_ && previous_ ? &*previous_ : nullptr);
+    if (!r.ok()) {
+      previous_.reset();
+      return r.status();
+    }
+    previous_ = r->pose;
+    return r->joints;
+  }
+
+ private:
+  CeresLifter lifter_;
+  CameraIntrinsics camera_;
+  bool use_sequence_;
+  std::optional<HandPose> previous_;
+};
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view name,
@@ -78,6 +104,12 @@ absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view nam
     absl::StatusOr<Lifter> lifter = Lifter::Create(std::make_shared<const HandProfile>(profile));
     if (!lifter.ok()) return lifter.status();
     return std::unique_ptr<EvalMethod>(new FastMethod(*std::move(lifter), camera, sequence));
+  }
+  if (name == "ceres") {
+    absl::StatusOr<CeresLifter> lifter =
+        CeresLifter::Create(std::make_shared<const HandProfile>(profile));
+    if (!lifter.ok()) return lifter.status();
+    return std::unique_ptr<EvalMethod>(new CeresMethod(*std::move(lifter), camera, sequence));
   }
   return absl::InvalidArgumentError(absl::StrCat("unknown method '", name, "'"));
 }

@@ -25,7 +25,7 @@ namespace {
 
 constexpr char kUsage[] =
     R"(usage: handlift eval --dataset DIR [--hand right|left] [--sigma 0,3,5] [--joints fl11|all]
-                     [--profile P.json | --calibrate gt|2d|2d-fl11] [--method fast]
+                     [--profile P.json | --calibrate gt|2d|2d-fl11] [--method fast|ceres]
                      [--sequence]
                      [--frames N] [--seed S] [--out-dir D]
 
@@ -46,7 +46,8 @@ ground-truth root ("aligned") and as is ("unaligned").
                      FL^{a,e}), once per noise level; then lifted from --joints
   --calibrate 2d-fl11  the same, the calibrator seeing only the 11 keypoints
   --profile P.json   a given profile instead
-  --method NAME      the lifter: fast (Fast Lifting; default)
+  --method NAME      the lifter: fast (Fast Lifting; default) or ceres (the Ceres
+                     nonlinear least-squares reference, docs/performance.md)
   --sequence         lift in order with warm start (default: every frame alone)
   --frames N         use the first N frames only
   --seed S           noise seed (default 1): same seed, same numbers
