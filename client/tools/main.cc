@@ -275,6 +275,9 @@ int Run(int argc, char** argv) {
     sopts.calibration.known_kappa_index_m = k / 1000.0;
   }
   sopts.user_id = flags->Get("user");
+  // The summary's RTT figures cover the whole run (set below, once the
+  // input's length is known).
+  sopts.rtt_window = 1024;
   const bool quiet = flags->Has("quiet");
   const bool strict = flags->Has("strict");
   const std::string input = flags->Get("input");
@@ -297,6 +300,7 @@ int Run(int argc, char** argv) {
   if (grpc::Status s = ReadKeypoints2DCsv(input, /*require_11=*/true, &frames); !s.ok()) {
     return Error(s.error_message());
   }
+  sopts.rtt_window = std::max<size_t>(sopts.rtt_window, frames.size());
   std::map<int64_t, const JointFrame*> truth_by_frame;
   std::vector<JointFrame> truth;
   if (flags->Has("truth")) {
@@ -485,7 +489,7 @@ int Run(int argc, char** argv) {
   const RttStats rtt = session->GetRttStats();
   std::fprintf(stderr,
                "handlift-client: %zu/%zu frames lifted, %d failed, %d unanswered (dropped: local "
-               "%llu, server %llu); reconnects %llu; %s over the last %llu poses\n",
+               "%llu, server %llu); reconnects %llu; %s over %llu poses\n",
                out.size(), frames.size(), lift_failed, unanswered,
                static_cast<unsigned long long>(st.frames_dropped_local),
                static_cast<unsigned long long>(st.server_frames_dropped),

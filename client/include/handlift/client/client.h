@@ -229,6 +229,7 @@ class Session {
   virtual grpc::Status last_error() const = 0;
   // The current session id (changes only with reopen_lost_session).
   virtual std::string id() const = 0;
+  // What the first OpenSession returned (not updated by a reopen).
   virtual const SessionInfo& open_info() const = 0;
 
   // Ends the session: writes a frame still waiting, half-closes the stream,
