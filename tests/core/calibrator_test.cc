@@ -101,11 +101,11 @@ struct Evaluation {
 };
 
 // Issue 3 acceptance 1 over `users` synthetic users (seeds first..).
-Evaluation EvaluateUsers(uint64_t first, int users) {
+Evaluation EvaluateUsers(uint64_t first, int users, double sigma = 2.0) {
   Evaluation ev;
   std::vector<double> bone_errors, err_true, err_est;
   for (int u = 0; u < users; ++u) {
-    const SyntheticUser user = MakeUser(first + u, 2.0);
+    const SyntheticUser user = MakeUser(first + u, sigma);
     CalibratorOptions o;
     o.known_kappa_index_m = user.seq.profile.kappa_index;
     auto res = CalibrateFrom2D(user.calibration, user.seq.camera, Handedness::kRight,
@@ -131,14 +131,15 @@ Evaluation EvaluateUsers(uint64_t first, int users) {
   ev.auc_true = Auc(err_true);
   ev.auc_estimated = Auc(err_est);
   std::printf(
-      "%d users: median |bone error| %.2f mm, unaligned AUC true %.3f estimated %.3f (gap %.3f, "
+      "%d users, sigma %.1f px: median |bone error| %.2f mm, unaligned AUC true %.3f estimated %.3f (gap %.3f, "
       "worst user %.3f), lowest confidence %.2f\n",
-      users, ev.median_bone_error_mm, ev.auc_true, ev.auc_estimated,
+      users, sigma, ev.median_bone_error_mm, ev.auc_true, ev.auc_estimated,
       ev.auc_true - ev.auc_estimated, ev.worst_user_gap, ev.min_confidence);
   return ev;
 }
 
 // ---- the model pieces the adjustment differentiates ----
+
 
 TEST(CalibratorModelTest, AdjustmentPiecesEqualForwardKinematics) {
   for (uint64_t seed : {3, 8}) {
@@ -195,6 +196,14 @@ TEST(CalibratorTest, TenSyntheticUsersFromTwoDimensionsAlone) {
 // binary with --gtest_also_run_disabled_tests --gtest_filter='*FiftySynthetic*'.
 TEST(CalibratorTest, DISABLED_FiftySyntheticUsersFromTwoDimensionsAlone) {
   const Evaluation ev = EvaluateUsers(2000, 50);
+  EXPECT_LE(ev.median_bone_error_mm, 2.0);
+  EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
+}
+
+// The same 50 users with a better detector (sigma = 1 px): how the gap
+// depends on the noise (docs/calibration.md). Same thresholds.
+TEST(CalibratorTest, DISABLED_FiftySyntheticUsersAtOnePixelNoise) {
+  const Evaluation ev = EvaluateUsers(2000, 50, 1.0);
   EXPECT_LE(ev.median_bone_error_mm, 2.0);
   EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
 }
