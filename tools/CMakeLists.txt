@@ -8,7 +8,8 @@ add_library(handlift_tools_lib STATIC
   src/fit_command.cc
   src/calibrate_command.cc
   src/synth_command.cc
-  src/eval_command.cc)
+  src/eval_command.cc
+  src/project_command.cc)
 target_include_directories(handlift_tools_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 find_package(Threads REQUIRED)
 target_link_libraries(handlift_tools_lib

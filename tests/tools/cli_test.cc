@@ -121,7 +121,7 @@ TEST_F(Cli, UsageAndHelp) {
   EXPECT_THAT(r.err, HasSubstr("usage: handlift <command>"));
   r = Run({"help"});
   EXPECT_EQ(r.code, 0);
-  for (const char* c : {"lift", "fit", "calibrate", "synth", "eval"})
+  for (const char* c : {"lift", "fit", "calibrate", "synth", "eval", "project"})
     EXPECT_THAT(r.out, HasSubstr(c));
   r = Run({"frobnicate"});
   EXPECT_EQ(r.code, 2);
@@ -202,6 +202,54 @@ TEST_F(Cli, SynthWritesTheFourFilesDeterministically) {
   absl::StatusOr<HandProfile> prof = io::ReadProfileJson(P("a/profile.json"));
   ASSERT_TRUE(prof.ok()) << prof.status();
   EXPECT_EQ(prof->handedness, Handedness::kRight);
+}
+
+// ---- project ----
+
+TEST_F(Cli, ProjectEqualsSynthsProjectionsAndAddsSeededNoise) {
+  Synth("s", 30, "right", "0");
+  Result r = Run({"project", "--camera", P("s/camera.json"), "--input", P("s/joints3d.csv"),
+                  "--output", P("p0.csv")});
+  ASSERT_EQ(r.code, 0) << r.err;
+  absl::StatusOr<std::vector<io::Frame2D>> synth = io::ReadKeypoints2DCsv(P("s/keypoints2d.csv"));
+  absl::StatusOr<std::vector<io::Frame2D>> projected = io::ReadKeypoints2DCsv(P("p0.csv"));
+  ASSERT_TRUE(synth.ok() && projected.ok());
+  ASSERT_EQ(synth->size(), projected->size());
+  for (size_t i = 0; i < synth->size(); ++i) {
+    ASSERT_EQ((*projected)[i].keypoints.present, kAllJointsMask);
+    for (int j = 0; j < kNumJoints; ++j) {
+      EXPECT_LT(((*projected)[i].keypoints.px[j] - (*synth)[i].keypoints.px[j]).norm(), 2e-3);
+    }
+  }
+  // sigma 2: seeded (same seed, same file), and the noise has about that size.
+  for (const char* out : {"p2a.csv", "p2b.csv"}) {
+    r = Run({"project", "--camera", P("s/camera.json"), "--input", P("s/joints3d.csv"),
+             "--output", P(out), "--sigma", "2", "--seed", "9"});
+    ASSERT_EQ(r.code, 0) << r.err;
+  }
+  EXPECT_EQ(Slurp(P("p2a.csv")), Slurp(P("p2b.csv")));
+  absl::StatusOr<std::vector<io::Frame2D>> noisy = io::ReadKeypoints2DCsv(P("p2a.csv"));
+  ASSERT_TRUE(noisy.ok());
+  double sum_sq = 0;
+  int n = 0;
+  for (size_t i = 0; i < noisy->size(); ++i) {
+    for (int j = 0; j < kNumJoints; ++j) {
+      sum_sq += ((*noisy)[i].keypoints.px[j] - (*projected)[i].keypoints.px[j]).squaredNorm();
+      n += 2;
+    }
+  }
+  EXPECT_NEAR(std::sqrt(sum_sq / n), 2.0, 0.2);
+}
+
+TEST_F(Cli, ProjectRefusesAJointBehindTheCamera) {
+  Synth("s", 3, "right", "0");
+  std::string csv = Slurp(P("s/joints3d.csv"));
+  std::ofstream(P("behind.csv")) << csv << "3,0,10,10,-5\n";
+  const Result r = Run({"project", "--camera", P("s/camera.json"), "--input", P("behind.csv"),
+                        "--output", P("o.csv")});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, HasSubstr("frame 3"));
+  EXPECT_THAT(r.err, HasSubstr("behind the camera"));
 }
 
 // ---- lift ----

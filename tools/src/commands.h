@@ -11,6 +11,7 @@ const Command& FitCommand();
 const Command& CalibrateCommand();
 const Command& SynthCommand();
 const Command& EvalCommand();
+const Command& ProjectCommand();
 
 }  // namespace handlift::tools
 

@@ -10,7 +10,7 @@ namespace handlift::tools {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {LiftCommand(), FitCommand(), CalibrateCommand(),
-                                                SynthCommand(), EvalCommand()};
+                                                SynthCommand(), EvalCommand(), ProjectCommand()};
   return commands;
 }
 
