@@ -11,6 +11,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <random>
 #include <string>
 #include <utility>
 #include <vector>
@@ -116,6 +117,26 @@ double CappedCost(const std::array<double, kNumJoints>& e, const FrameObs& conf)
   return c;
 }
 
+// Log of the common size of the lengths other than kappa_I in shared vector
+// s relative to s0: the mean log ratio of kappa_L, kappa_T and the 14 bones.
+double LogSize(const Eigen::VectorXd& s, const Eigen::VectorXd& s0) {
+  double l = std::log(s(0) / s0(0));
+  int c = 1;
+  for (int i = 9; i < calib::kNumShared; ++i, ++c) l += std::log(s(i) / s0(i));
+  return l / c;
+}
+
+// p with every length except kappa_I (kappa_L, kappa_T, bones, the arch
+// offsets and the thumb CMC) times k; angles and lambda, rho unchanged.
+HandProfile Rescaled(const HandProfile& p, double k) {
+  Eigen::VectorXd s = calib::PackShared(p);
+  s(0) *= k;
+  s.tail(calib::kNumShared - 2) *= k;
+  HandProfile q = p;
+  calib::UnpackShared(s, &q);
+  return q;
+}
+
 struct KeptFrame {
   Keypoints2D kp;  // right-hand pixels, joints below min_confidence removed
   Eigen::VectorXd desc;
@@ -131,6 +152,13 @@ constexpr double kPriorPx2 = 2.0;
 // around the thumb sweep) and each later round.
 constexpr int kFirstIterations = 15;
 constexpr int kLaterIterations = 6;
+// The size-bias simulation: adjustment iterations per replica (from the
+// replica's truth, 3 reach its optimum to within a few tenths of a
+// percent), a fixed seed (a calibration is reproducible), and the largest
+// correction believed (beyond it the noise model does not fit the data).
+constexpr int kReplicaIterations = 3;
+constexpr uint32_t kReplicaSeed = 20261213;
+constexpr double kMaxLogSizeCorrection = 0.1;
 
 class CalibratorImpl : public Calibrator {
  public:
@@ -294,6 +322,30 @@ class CalibratorImpl : public Calibrator {
   };
 
   void PalmSweep(State* st, const std::vector<FrameObs>& obs, const std::vector<double>& fw);
+  // The maximum-likelihood estimate over shape and per-frame poses is biased
+  // by the noise (the poses absorb part of it, more so where a bone can tilt
+  // to fit a shorter projection than where it cannot): every length except
+  // kappa_I comes out long together, by about 2.5% at sigma = 2 px. This
+  // estimates that common log-size offset by simulation — antithetic
+  // replicas of the estimate (its poses, noise of the sigma the residuals
+  // imply) re-adjusted from the estimate — and solves for the size whose
+  // replicas would come out where the estimate is (a secant step over two
+  // such evaluations: the offset found at the estimate itself is too small,
+  // because the fitted poses have already absorbed some noise).
+  struct SizeCorrection {
+    bool applied = false;
+    double log_bias = 0;   // estimated log(estimated size / true size)
+    double sigma_px = 0;   // noise the residuals imply
+    std::string why_not;   // when not applied
+  };
+  SizeCorrection SizeBiasCorrection(const State& best, const std::vector<FrameObs>& obs,
+                                    const std::vector<FrameObs>& conf,
+                                    const std::vector<double>& fw) const;
+  // Log-size offset of the adjustment on an antithetic pair of replicas of
+  // *st (left unchanged) with noise sigma_px / sqrt(confidence).
+  double ReplicaSizeOffset(const State& st, const std::vector<FrameObs>& obs,
+                           const std::vector<FrameObs>& conf, const std::vector<double>& fw,
+                           double sigma_px, uint32_t seed) const;
   // Moves each finger's rest direction to the median of its plane angles
   // over the frames (the poses do not change: rest direction and gamma turn
   // about the same axis), so that the bounds of eq. (6) sit around this
@@ -515,6 +567,100 @@ void CalibratorImpl::ThumbSweep(State* st, const std::vector<FrameObs>& obs,
   fit_all(st->profile, &st->poses, 1);
 }
 
+double CalibratorImpl::ReplicaSizeOffset(const State& st, const std::vector<FrameObs>& obs,
+                                         const std::vector<FrameObs>& conf,
+                                         const std::vector<double>& fw, double sigma_px,
+                                         uint32_t seed) const {
+  const int frames = static_cast<int>(obs.size());
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0, 1);
+  std::vector<FrameObs> plus = obs, minus = obs;
+  for (int n = 0; n < frames; ++n) {
+    if (fw[n] <= 0) continue;
+    const Joints3 joints = ForwardKinematics(st.profile, st.poses[n]);
+    for (int j = 0; j < kNumJoints; ++j) {
+      if (obs[n].w[j] <= 0 || !(joints[j].z() > 1e-3)) continue;
+      const Eigen::Vector2d clean = camera_.Project(joints[j]);
+      const Eigen::Vector2d z(normal(rng), normal(rng));
+      const Eigen::Vector2d d = (sigma_px / std::sqrt(conf[n].w[j])) * z;
+      plus[n].px[j] = clean + d;
+      minus[n].px[j] = clean - d;
+    }
+  }
+  calib::BaOptions o;
+  o.max_iterations = kReplicaIterations;
+  o.prior_px2 = kPriorPx2;
+  o.reference = &start_;
+  const Eigen::VectorXd s0 = calib::PackShared(st.profile);
+  double offset = 0;
+  for (const std::vector<FrameObs>* replica : {&plus, &minus}) {
+    State r = st;
+    calib::AdjustBundle(camera_, *replica, fw, o, &r.profile, &r.poses);
+    offset += 0.5 * LogSize(calib::PackShared(r.profile), s0);
+  }
+  return offset;
+}
+
+CalibratorImpl::SizeCorrection CalibratorImpl::SizeBiasCorrection(
+    const State& best, const std::vector<FrameObs>& obs, const std::vector<FrameObs>& conf,
+    const std::vector<double>& fw) const {
+  SizeCorrection out;
+  const int frames = static_cast<int>(obs.size());
+  // sigma from the residuals: confidence-weighted squares over the
+  // observed coordinates less the parameters that absorbed them.
+  double rss = 0;
+  int coords = 0, used = 0;
+  for (int n = 0; n < frames; ++n) {
+    if (fw[n] <= 0) continue;
+    ++used;
+    const auto e = JointErrors(best.profile, best.poses[n], camera_, conf[n]);
+    for (int j = 0; j < kNumJoints; ++j) {
+      if (obs[n].w[j] <= 0) continue;
+      rss += conf[n].w[j] * e[j] * e[j];
+      coords += 2;
+    }
+  }
+  const int dof = coords - calib::kNumLocal * used - calib::kNumShared;
+  if (dof < coords / 10) {
+    out.why_not = "too few observations per frame to estimate the noise";
+    return out;
+  }
+  out.sigma_px = std::sqrt(rss / dof);
+  // The replicas use every other inlier frame: the bias is a per-frame
+  // effect (the poses are per frame), so half the frames show the same
+  // offset at half the cost.
+  std::vector<double> half(fw.size(), 0.0);
+  int k = 0;
+  for (int n = 0; n < frames; ++n) {
+    if (fw[n] > 0 && k++ % 2 == 0) half[n] = fw[n];
+  }
+  // g(x) = x + b(x) with x the log size relative to the estimate and b the
+  // replicas' offset there; the corrected size solves g(x) = 0. First
+  // evaluation at the estimate, the second at the first-order correction
+  // with the poses re-fitted to the data for that size.
+  const double b1 = ReplicaSizeOffset(best, obs, conf, half, out.sigma_px, kReplicaSeed);
+  State s1{Rescaled(best.profile, std::exp(-b1)), best.poses};
+  {
+    calib::BaOptions o;
+    o.max_iterations = kReplicaIterations;
+    o.hold_shape = true;
+    calib::AdjustBundle(camera_, obs, half, o, &s1.profile, &s1.poses);
+  }
+  const double b2 = ReplicaSizeOffset(s1, obs, conf, half, out.sigma_px, kReplicaSeed + 1);
+  // Secant through (0, b1) and (-b1, b2 - b1); its slope 1 - db/dx is kept
+  // within [1/3, 1.5] so that replica noise cannot blow the step up.
+  const double slope = std::abs(b1) > 1e-6 ? std::clamp(2 - b2 / b1, 1.0 / 3, 1.5) : 1.0;
+  out.log_bias = b1 / slope;
+  if (!(std::abs(out.log_bias) <= kMaxLogSizeCorrection)) {
+    out.why_not = absl::StrFormat("the simulated bias (%+.1f%%) is implausibly large",
+                                  100 * out.log_bias);
+    out.log_bias = 0;
+    return out;
+  }
+  out.applied = true;
+  return out;
+}
+
 void CalibratorImpl::RecentreRestDirections(State* st, const std::vector<double>& fw) {
   const ModelLimits& lim = st->profile.limits;
   for (int f = 0; f < kNumFingers; ++f) {
@@ -700,6 +846,18 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
     if (!improved && round > 0) break;
   }
 
+  // The noise bias of the lengths, by simulation (see SizeBiasCorrection).
+  SizeCorrection size_fix = SizeBiasCorrection(best, obs, conf, fw);
+  HandProfile corrected = best.profile;
+  if (size_fix.applied) {
+    corrected = Rescaled(best.profile, std::exp(-size_fix.log_bias));
+    if (!corrected.Validate().ok()) {
+      corrected = best.profile;
+      size_fix.applied = false;
+      size_fix.why_not = "the corrected profile would be invalid";
+    }
+  }
+
   // Agreement: the blocks re-solved on the even and the odd frames from the
   // converged state; half the difference estimates the lengths' uncertainty.
   double uncertainty_mm = 0;
@@ -768,7 +926,7 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
   }
 
   CalibrationResult res;
-  res.profile = best.profile;
+  res.profile = corrected;
   res.profile.handedness = handedness_;
   res.confidence = confidence;
   res.scale_from_default = scale_from_default_;
@@ -799,7 +957,12 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       absl::StrJoin(fingers, ", "), ". ", rounds, " rounds, sum M_n ",
       absl::StrFormat("%.0f -> %.0f", first_cost, best_cost), " px^2, RMS residual ",
       absl::StrFormat("%.2f", rms), " px, length uncertainty +-",
-      absl::StrFormat("%.1f", uncertainty_mm), " mm (half-split). Confidence ",
+      absl::StrFormat("%.1f", uncertainty_mm), " mm (half-split), ",
+      size_fix.applied
+          ? absl::StrFormat("noise-bias correction: lengths x %.3f (simulated at %.2f px)",
+                            std::exp(-size_fix.log_bias), size_fix.sigma_px)
+          : absl::StrCat("no noise-bias correction (", size_fix.why_not, ")"),
+      ". Confidence ",
       absl::StrFormat("%.2f", confidence),
       limits.empty() ? "." : absl::StrCat(", limited by: ", absl::StrJoin(limits, "; "), "."),
       doubts);

@@ -120,6 +120,11 @@ struct FrameFactor {
   VecS g;
 };
 
+// A block's angles touch only the palm parameters and the block's own
+// three lengths (kappa_T and the thumb bones, or the finger's bones): the
+// shared columns the elimination works on.
+constexpr int kBlockShared = kPalmShared + 3;
+
 template <int G>
 void EliminateGroup(const MatN& nm, const VecN& rhs, const std::array<bool, kNumLocal>& frozen,
                     int a, int gi, double mu, FrameFactor* ff, Eigen::Matrix<double, 6, 6>* arr,
@@ -130,21 +135,39 @@ void EliminateGroup(const MatN& nm, const VecN& rhs, const std::array<bool, kNum
     d(i, i) += mu * d(i, i) + 1e-12;
     if (frozen[a + i]) d(i, i) = 1;
   }
+  const int own = gi == 0 ? kThumbShared : FingerShared(gi);  // the block's lengths
   const Eigen::Matrix<double, G, 6> agr = nm.block<G, 6>(a, 0);
-  const Eigen::Matrix<double, G, kNumShared> bg = nm.block<G, kNumShared>(a, kNumLocal);
+  Eigen::Matrix<double, G, kBlockShared> bg;
+  bg.template leftCols<kPalmShared>() = nm.block<G, kPalmShared>(a, kNumLocal);
+  bg.template rightCols<3>() = nm.block<G, 3>(a, kNumLocal + own);
   const Eigen::Matrix<double, G, 1> bgv = rhs.segment<G>(a);
-  const Eigen::LDLT<Eigen::Matrix<double, G, G>> ldlt(d);
-  const Eigen::Matrix<double, G, 6> m = ldlt.solve(agr);
-  const Eigen::Matrix<double, G, kNumShared> pp = ldlt.solve(bg);
-  const Eigen::Matrix<double, G, 1> p = ldlt.solve(bgv);
+  // These blocks are tiny and of fixed size: one inverse of the damped
+  // (positive definite) block and coefficient-wise products are several
+  // times faster than blocked triangular solves and general products.
+  const Eigen::Matrix<double, G, G> dinv =
+      Eigen::LDLT<Eigen::Matrix<double, G, G>>(d).solve(Eigen::Matrix<double, G, G>::Identity());
+  const Eigen::Matrix<double, G, 6> m = dinv.lazyProduct(agr);
+  const Eigen::Matrix<double, G, kBlockShared> pp = dinv.lazyProduct(bg);
+  const Eigen::Matrix<double, G, 1> p = dinv * bgv;
   ff->m[gi].template topRows<G>() = m;
-  ff->pp[gi].template topRows<G>() = pp;
+  ff->pp[gi].setZero();
+  ff->pp[gi].template block<G, kPalmShared>(0, 0) = pp.template leftCols<kPalmShared>();
+  ff->pp[gi].template block<G, 3>(0, own) = pp.template rightCols<3>();
   ff->p[gi].template topRows<G>() = p;
-  arr->noalias() -= agr.transpose() * m;
-  brs->noalias() -= agr.transpose() * pp;
+  arr->noalias() -= agr.transpose().lazyProduct(m);
+  const Eigen::Matrix<double, 6, kBlockShared> ab = agr.transpose().lazyProduct(pp);
+  brs->template leftCols<kPalmShared>() -= ab.template leftCols<kPalmShared>();
+  brs->template middleCols<3>(own) -= ab.template rightCols<3>();
   br->noalias() -= agr.transpose() * p;
-  c->noalias() -= bg.transpose() * pp;
-  gsv->noalias() -= bg.transpose() * p;
+  const Eigen::Matrix<double, kBlockShared, kBlockShared> cc = bg.transpose().lazyProduct(pp);
+  c->template topLeftCorner<kPalmShared, kPalmShared>() -=
+      cc.template topLeftCorner<kPalmShared, kPalmShared>();
+  c->template block<kPalmShared, 3>(0, own) -= cc.template topRightCorner<kPalmShared, 3>();
+  c->template block<3, kPalmShared>(own, 0) -= cc.template bottomLeftCorner<3, kPalmShared>();
+  c->template block<3, 3>(own, own) -= cc.template bottomRightCorner<3, 3>();
+  const Eigen::Matrix<double, kBlockShared, 1> gg = bg.transpose() * p;
+  gsv->template head<kPalmShared>() -= gg.template head<kPalmShared>();
+  gsv->template segment<3>(own) -= gg.template tail<3>();
 }
 
 // The pose parameters of a frame form an arrow: the rigid pose couples with
@@ -166,9 +189,10 @@ void Eliminate(const MatN& nm, const VecN& rhs, const std::array<bool, kNumLocal
   ff->a_rr.compute(arr);
   ff->b_rs = brs;
   ff->b_r = br;
-  const Eigen::Matrix<double, 6, kNumShared> ainv_b = ff->a_rr.solve(brs);
-  const Eigen::Matrix<double, 6, 1> ainv_r = ff->a_rr.solve(br);
-  c.noalias() -= brs.transpose() * ainv_b;
+  const Eigen::Matrix<double, 6, 6> ainv = ff->a_rr.solve(Eigen::Matrix<double, 6, 6>::Identity());
+  const Eigen::Matrix<double, 6, kNumShared> ainv_b = ainv.lazyProduct(brs);
+  const Eigen::Matrix<double, 6, 1> ainv_r = ainv * br;
+  c.noalias() -= brs.transpose().lazyProduct(ainv_b);
   gsv.noalias() -= brs.transpose() * ainv_r;
   ff->c = c;
   ff->g = gsv;
@@ -789,6 +813,7 @@ BaReport AdjustBundle(const CameraIntrinsics& camera, const std::vector<FrameObs
       // The shape step: the quadratic program of §2.3 on the reduced system.
       double predicted = 0;  // decrease of the quadratic model
       auto shape_step = [&]() -> Eigen::VectorXd {
+        if (options.hold_shape) return Eigen::VectorXd::Zero(kNumShared);
         Eigen::MatrixXd hs = Eigen::MatrixXd::Zero(kNumShared, kNumShared);
         Eigen::VectorXd gs = Eigen::VectorXd::Zero(kNumShared);
         for (int n = 0; n < frames; ++n) {
@@ -876,7 +901,7 @@ BaReport AdjustBundle(const CameraIntrinsics& camera, const std::vector<FrameObs
         }
       }
       // Nothing left to gain by the model's own account: converged.
-      if (predicted < 1e-4 * cost) {
+      if (!options.hold_shape && predicted < 1e-4 * cost) {
         converged = true;
         break;
       }

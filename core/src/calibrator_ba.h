@@ -53,6 +53,8 @@ struct BaOptions {
   // (0.1 rad in the angle) costs prior_px2 squared pixels.
   double prior_px2 = 2.0;
   const HandProfile* reference = nullptr;
+  // Only the poses move (the profile is held).
+  bool hold_shape = false;
 };
 
 struct BaReport {

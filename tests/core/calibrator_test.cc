@@ -92,6 +92,21 @@ double Median(std::vector<double> v) {
   return v.empty() ? 0 : v[v.size() / 2];
 }
 
+// The size of a profile relative to another apart from kappa_I (the given
+// scale): the geometric mean of the ratios of kappa_T, kappa_L and the 14
+// bones. The estimator's noise bias shows as a common factor here.
+double SizeRatio(const HandProfile& est, const HandProfile& truth) {
+  double sl = std::log(est.kappa_thumb / truth.kappa_thumb) +
+              std::log(est.kappa_little / truth.kappa_little);
+  int n = 2;
+  for (int f = 0; f < kNumFingers; ++f) {
+    for (int k = 0; k < NumBones(f); ++k, ++n) {
+      sl += std::log(est.bone_length[f][k] / truth.bone_length[f][k]);
+    }
+  }
+  return std::exp(sl / n);
+}
+
 struct Evaluation {
   double median_bone_error_mm = 0;
   double auc_true = 0;       // unaligned, lifting with the true profile
@@ -123,9 +138,11 @@ Evaluation EvaluateUsers(uint64_t first, int users, double sigma = 2.0) {
     ev.min_confidence = std::min(ev.min_confidence, res->confidence);
     err_true.insert(err_true.end(), et.begin(), et.end());
     err_est.insert(err_est.end(), ee.begin(), ee.end());
-    std::printf("user %llu: median bone error %.2f mm, AUC true %.3f est %.3f, confidence %.2f\n",
-                static_cast<unsigned long long>(first + u), Median(be), Auc(et), Auc(ee),
-                res->confidence);
+    std::printf(
+        "user %llu: median bone error %.2f mm, size %+.1f%%, AUC true %.3f est %.3f, "
+        "confidence %.2f\n",
+        static_cast<unsigned long long>(first + u), Median(be),
+        100 * (SizeRatio(res->profile, user.seq.profile) - 1), Auc(et), Auc(ee), res->confidence);
   }
   ev.median_bone_error_mm = Median(bone_errors);
   ev.auc_true = Auc(err_true);
@@ -196,6 +213,14 @@ TEST(CalibratorTest, TenSyntheticUsersFromTwoDimensionsAlone) {
 // binary with --gtest_also_run_disabled_tests --gtest_filter='*FiftySynthetic*'.
 TEST(CalibratorTest, DISABLED_FiftySyntheticUsersFromTwoDimensionsAlone) {
   const Evaluation ev = EvaluateUsers(2000, 50);
+  EXPECT_LE(ev.median_bone_error_mm, 2.0);
+  EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
+}
+
+// The same protocol on 50 other users (seeds 5000..): the estimator is not
+// tuned to the acceptance run's seeds (docs/calibration.md).
+TEST(CalibratorTest, DISABLED_FiftyOtherSyntheticUsersFromTwoDimensionsAlone) {
+  const Evaluation ev = EvaluateUsers(5000, 50);
   EXPECT_LE(ev.median_bone_error_mm, 2.0);
   EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
 }
@@ -503,3 +528,4 @@ TEST(CalibratorIncrementalTest, AFrozenStartIsReplacedByTheVariedFramesThatFollo
 
 }  // namespace
 }  // namespace handlift
+
