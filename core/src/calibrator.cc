@@ -152,11 +152,15 @@ constexpr double kPriorPx2 = 2.0;
 // around the thumb sweep) and each later round.
 constexpr int kFirstIterations = 15;
 constexpr int kLaterIterations = 6;
-// The size-bias simulation: adjustment iterations per replica (from the
-// replica's truth, 3 reach its optimum to within a few tenths of a
-// percent), a fixed seed (a calibration is reproducible), and the largest
-// correction believed (beyond it the noise model does not fit the data).
-constexpr int kReplicaIterations = 3;
+// The size-bias simulation: adjustment iterations per replica (the size is
+// the slowest direction to converge from the replica's truth: 3 iterations
+// find 75% of the offset that 10 find, 6 find 95%), pose-only iterations
+// for the re-fit (3 converge), a fixed seed (a calibration is
+// reproducible; both evaluations draw the same noise, so that their
+// difference, the secant's slope, is not swamped by replica noise), and the
+// largest correction believed (beyond it the noise model does not fit).
+constexpr int kReplicaIterations = 6;
+constexpr int kRefitIterations = 3;
 constexpr uint32_t kReplicaSeed = 20261213;
 constexpr double kMaxLogSizeCorrection = 0.1;
 
@@ -642,12 +646,12 @@ CalibratorImpl::SizeCorrection CalibratorImpl::SizeBiasCorrection(
   State s1{Rescaled(best.profile, std::exp(-b1)), best.poses};
   {
     calib::BaOptions o;
-    o.max_iterations = kReplicaIterations;
+    o.max_iterations = kRefitIterations;
     o.hold_shape = true;
     calib::AdjustBundle(camera_, obs, half, o, &s1.profile, &s1.poses);
   }
-  const double b2 = ReplicaSizeOffset(s1, obs, conf, half, out.sigma_px, kReplicaSeed + 1);
-  // Secant through (0, b1) and (-b1, b2 - b1); its slope 1 - db/dx is kept
+  const double b2 = ReplicaSizeOffset(s1, obs, conf, half, out.sigma_px, kReplicaSeed);
+  // Secant through (0, b1) and (-b1, b2 - b1); its slope 1 + db/dx is kept
   // within [1/3, 1.5] so that replica noise cannot blow the step up.
   const double slope = std::abs(b1) > 1e-6 ? std::clamp(2 - b2 / b1, 1.0 / 3, 1.5) : 1.0;
   out.log_bias = b1 / slope;

@@ -74,14 +74,12 @@ struct JointRows {
   Eigen::Vector2d e;
 };
 
+// Adds to the upper triangle only (r.cols ascend); the frame's matrix is
+// made symmetric once all its joints are in.
 void Accumulate(const JointRows& r, MatN* nm, VecN* rhs) {
   for (int a = 0; a < r.n; ++a) {
     (*rhs)(r.cols[a]) += r.j.col(a).dot(r.e);
-    for (int b = a; b < r.n; ++b) {
-      const double v = r.j.col(a).dot(r.j.col(b));
-      (*nm)(r.cols[a], r.cols[b]) += v;
-      if (b != a) (*nm)(r.cols[b], r.cols[a]) += v;
-    }
+    for (int b = a; b < r.n; ++b) (*nm)(r.cols[a], r.cols[b]) += r.j.col(a).dot(r.j.col(b));
   }
 }
 
@@ -787,6 +785,9 @@ BaReport AdjustBundle(const CameraIntrinsics& camera, const std::vector<FrameObs
           }
           add_joint(ChainJoint(f, k + 1), pk, dh, cols, 16);
         }
+      }
+      for (int a = 0; a < kN; ++a) {
+        for (int b = a + 1; b < kN; ++b) nm(b, a) = nm(a, b);
       }
       // A pose parameter on its bound that the data push outward stays
       // there this step (active-set handling of the pose bounds).

@@ -529,3 +529,4 @@ TEST(CalibratorIncrementalTest, AFrozenStartIsReplacedByTheVariedFramesThatFollo
 }  // namespace
 }  // namespace handlift
 
+
