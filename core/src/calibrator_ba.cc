@@ -251,22 +251,35 @@ double FrameCost(const CameraIntrinsics& camera, const FrameObs& obs, const Hand
   return c;
 }
 
-std::array<Eigen::Vector3d, 3> ThumbChainPoints(const HandProfile& p, const PalmShape& palm,
-                                                double kappa_thumb, const double* bones,
-                                                double tau, double spread, double gamma,
-                                                const double* theta) {
+namespace {
+
+// ThumbChainPoints with the thumb's plane: frame.direction (v_j) and
+// frame.normal (v_T), hand frame.
+std::array<Eigen::Vector3d, 3> ThumbChainWithFrame(const HandProfile& p, const PalmShape& palm,
+                                                   double kappa_thumb, const double* bones,
+                                                   double tau, double spread, double gamma,
+                                                   const double* theta, FingerFrame* frame) {
   // ThumbDirectionInHand's formula (hand_model.h), on the given palm.
   const Eigen::Vector3d dir =
       std::cos(spread) * palm.u_root +
       std::sin(spread) * (std::cos(tau) * palm.radial_root + std::sin(tau) * palm.normal_root);
-  FingerFrame frame;
   Eigen::Vector3d rest;
-  FingerRestFrameInHand(p, palm, kThumb, dir, &rest, &frame.normal);
-  frame.base = palm.cmc + kappa_thumb * dir;
-  frame.direction = RotateAbout(frame.normal, gamma, rest);
+  FingerRestFrameInHand(p, palm, kThumb, dir, &rest, &frame->normal);
+  frame->base = palm.cmc + kappa_thumb * dir;
+  frame->direction = RotateAbout(frame->normal, gamma, rest);
   Eigen::Vector3d chain[2];
-  PlanarChain(frame, bones, theta, 2, chain);
-  return {frame.base, chain[0], chain[1]};
+  PlanarChain(*frame, bones, theta, 2, chain);
+  return {frame->base, chain[0], chain[1]};
+}
+
+}  // namespace
+
+std::array<Eigen::Vector3d, 3> ThumbChainPoints(const HandProfile& p, const PalmShape& palm,
+                                                double kappa_thumb, const double* bones,
+                                                double tau, double spread, double gamma,
+                                                const double* theta) {
+  FingerFrame frame;
+  return ThumbChainWithFrame(p, palm, kappa_thumb, bones, tau, spread, gamma, theta, &frame);
 }
 
 std::array<Eigen::Vector3d, 3> FingerChainPoints(const HandProfile& p, const PalmShape& palm,
@@ -292,19 +305,48 @@ double FitThumb(const CameraIntrinsics& camera, const FrameObs& obs, const HandP
                         lim.theta_min[kThumb][0], lim.theta_min[kThumb][1]};
   const double hi[5] = {lim.tau_max, lim.thumb_spread_max, lim.gamma_max,
                         lim.theta_max[kThumb][0], lim.theta_max[kThumb][1]};
-  auto residuals = [&](const double* x, double* e) {
-    const auto pts = ThumbChainPoints(p, palm, p.kappa_thumb, p.bone_length[kThumb].data(), x[0],
-                                      x[1], x[2], x + 3);
+  const double* bones = p.bone_length[kThumb].data();
+  // Residuals at x; with jac, also the columns of gamma and theta (2..4),
+  // analytically: the chain of eq. (1) is explicit in them, only tau and
+  // the spread move the plane.
+  auto residuals = [&](const double* x, double* e, Eigen::Matrix<double, 6, 5>* jac = nullptr) {
+    FingerFrame fr;
+    const auto pts =
+        ThumbChainWithFrame(p, palm, p.kappa_thumb, bones, x[0], x[1], x[2], x + 3, &fr);
+    Eigen::Vector3d dh[3][3];  // [point][gamma, theta1, theta2], hand frame
+    if (jac != nullptr) {
+      const double phi1 = x[3], phi2 = x[3] + x[4];
+      const Eigen::Vector3d perp1 = -std::sin(phi1) * fr.direction + std::cos(phi1) * fr.normal;
+      const Eigen::Vector3d perp2 = -std::sin(phi2) * fr.direction + std::cos(phi2) * fr.normal;
+      const double a1 = bones[0] * std::cos(phi1), a2 = a1 + bones[1] * std::cos(phi2);
+      const Eigen::Vector3d ddir = fr.normal.cross(fr.direction);
+      for (auto& pt : dh) {
+        for (auto& v : pt) v.setZero();
+      }
+      dh[1][0] = a1 * ddir;
+      dh[2][0] = a2 * ddir;
+      dh[1][1] = bones[0] * perp1;
+      dh[2][1] = bones[0] * perp1 + bones[1] * perp2;
+      dh[2][2] = bones[1] * perp2;
+    }
     for (int k = 0; k < 3; ++k) {
       const int j = kThumbMcp + k;
       const Eigen::Vector3d q = r * pts[k] + o;
       const double sw = std::sqrt(std::max(0.0, obs.w[j]));
       if (!(q.z() > 1e-3)) {
         e[2 * k] = e[2 * k + 1] = 1e3 * sw;
+        if (jac != nullptr) jac->block<2, 3>(2 * k, 2).setZero();
         continue;
       }
       e[2 * k] = sw * (camera.fx * q.x() / q.z() + camera.cx - obs.px[j].x());
       e[2 * k + 1] = sw * (camera.fy * q.y() / q.z() + camera.cy - obs.px[j].y());
+      if (jac != nullptr) {
+        Eigen::Matrix<double, 2, 3> jp;
+        jp << camera.fx / q.z(), 0, -camera.fx * q.x() / (q.z() * q.z()), 0, camera.fy / q.z(),
+            -camera.fy * q.y() / (q.z() * q.z());
+        const Eigen::Matrix<double, 2, 3> jpr = sw * jp * r;
+        for (int c = 0; c < 3; ++c) jac->block<2, 1>(2 * k, 2 + c) = jpr * dh[k][c];
+      }
     }
   };
   auto cost_of = [&](const double* x) {
@@ -322,9 +364,9 @@ double FitThumb(const CameraIntrinsics& camera, const FrameObs& obs, const HandP
     double mu = 1e-3;
     for (int it = 0; it < 12; ++it) {
       double e[6];
-      residuals(x, e);
       Eigen::Matrix<double, 6, 5> j;
-      for (int i = 0; i < 5; ++i) {
+      residuals(x, e, &j);
+      for (int i = 0; i < 2; ++i) {  // tau and the spread by differences
         double xd[5] = {x[0], x[1], x[2], x[3], x[4]};
         double h = 1e-6;
         if (xd[i] + h > hi[i]) h = -h;

@@ -189,6 +189,32 @@ TEST(CalibratorModelTest, AdjustmentPiecesEqualForwardKinematics) {
   }
 }
 
+TEST(CalibratorModelTest, FitThumbRecoversAPerturbedThumbFromExactKeypoints) {
+  SynthOptions o;
+  o.seed = 5;
+  o.frames = 60;
+  auto seq = MakeSequence(o);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  int recovered = 0, frames = 0;
+  for (size_t n = 0; n < seq->poses.size(); n += 3) {
+    calib::FrameObs obs;
+    for (int j = 0; j < kNumJoints; ++j) {
+      obs.px[j] = seq->camera.Project(seq->joints[n][j]);
+      obs.w[j] = 1;
+    }
+    HandPose pose = seq->poses[n];
+    pose.gamma[kThumb] += 0.05;
+    pose.theta[kThumb][0] += 0.15;
+    pose.theta[kThumb][1] -= 0.1;
+    const double before = calib::FrameCost(seq->camera, obs, seq->profile, pose);
+    const double after = calib::FitThumb(seq->camera, obs, seq->profile, &pose);
+    ++frames;
+    if (after < 1e-4 && after < 1e-3 * before) ++recovered;
+  }
+  // Bounds can hold a perturbed angle away in a few frames, never in most.
+  EXPECT_GE(recovered, frames * 9 / 10) << recovered << " of " << frames;
+}
+
 TEST(CalibratorModelTest, SharedParametersRoundTrip) {
   const HandProfile p = RandomProfile(4, 0.15, 0.9, 1.1, Handedness::kRight);
   HandProfile q = HandProfile::DefaultAdult();
