@@ -259,6 +259,14 @@ TEST(CalibratorTest, DISABLED_FiftySyntheticUsersAtOnePixelNoise) {
   EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
 }
 
+// And with a worse one (sigma = 3 px): the size-bias correction must hold
+// where the bias it corrects is larger. Same thresholds.
+TEST(CalibratorTest, DISABLED_FiftySyntheticUsersAtThreePixelNoise) {
+  const Evaluation ev = EvaluateUsers(2000, 50, 3.0);
+  EXPECT_LE(ev.median_bone_error_mm, 2.0);
+  EXPECT_LE(ev.auc_true - ev.auc_estimated, 0.02);
+}
+
 TEST(CalibratorTest, NoiseFreeFramesGiveTheTrueLengths) {
   const SyntheticUser user = MakeUser(77, 0.0);
   CalibratorOptions o;

@@ -44,7 +44,9 @@ struct CalibrationResult {
   double confidence = 0;        // 0..1
   bool scale_from_default = false;
   int frames_used = 0;
-  double rms_residual_px = 0;   // of the final lift over the used frames
+  // Of the fit over the used frames (the maximum-likelihood fit, before the
+  // size-bias correction of docs/calibration.md scales the lengths).
+  double rms_residual_px = 0;
   std::string summary;          // human-readable: what was estimated, doubts
 };
 
