@@ -28,6 +28,16 @@
 namespace handlift {
 namespace {
 
+// The lifts the calibrator compares and adjusts run to convergence: sequence
+// costs decide between rounds here, and the calibrator runs off the hot path
+// (the default stops when the last percent of the cost is inside the noise,
+// for speed; with it the STB estimate settles elsewhere).
+LiftOptions CalibrationLiftOptions() {
+  LiftOptions o;
+  o.refine_tolerance = 0;
+  return o;
+}
+
 using calib::FrameObs;
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -1023,7 +1033,7 @@ absl::StatusOr<std::unique_ptr<Calibrator>> Calibrator::Create(const CameraIntri
     start.ring_mcp_offset *= k;
     scale_from_default = false;
   }
-  auto lifter = Lifter::Create(std::make_shared<const HandProfile>(start));
+  auto lifter = Lifter::Create(std::make_shared<const HandProfile>(start), CalibrationLiftOptions());
   if (!lifter.ok()) return lifter.status();
   return std::unique_ptr<Calibrator>(new CalibratorImpl(camera, handedness, std::move(start),
                                                         options, scale_from_default,

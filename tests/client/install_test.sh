@@ -33,9 +33,18 @@ extra=$(nm -D --defined-only "$prefix/lib/libhandlift_client_c.so" | awk '{print
         grep -v -e '^hl_' -e '^HANDLIFT_CLIENT_C_1$' || true)
 [ -z "$extra" ] || fail "libhandlift_client_c.so exports more than hl_*: $(echo "$extra" | head -5)"
 
+# Static libraries from a sanitizer build need the sanitizer runtime in the
+# app that links them, as any app would.
+sanitize=()
+if grep -q '^HANDLIFT_SANITIZE:BOOL=ON' "$build/CMakeCache.txt" 2>/dev/null; then
+  sanitize=(-DCMAKE_CXX_FLAGS="-fsanitize=address,undefined"
+            -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined")
+fi
 cmake -S "$src/client/examples" -B "$work/build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_PREFIX_PATH="$prefix" >/dev/null
-cmake --build "$work/build" >/dev/null
+  -DCMAKE_PREFIX_PATH="$prefix" "${sanitize[@]}" > "$work/configure.log" 2>&1 ||
+  { cat "$work/configure.log" >&2; fail "the example does not configure against the package"; }
+cmake --build "$work/build" > "$work/build.log" 2>&1 ||
+  { tail -40 "$work/build.log" >&2; fail "the example does not build against the package"; }
 if grep -qi eigen "$work/build/build.ninja"; then fail "the example's build pulls in Eigen"; fi
 
 if [ ! -x "$server" ]; then

@@ -57,8 +57,19 @@ enum LiftFlag : uint32_t {
 constexpr uint32_t FingerPlaneFlag(int f) { return kFingerPlaneContainsRayBase << f; }
 
 struct LiftOptions {
-  int max_iterations = 10;           // Gauss-Newton cap for the palm
-  double tolerance_px = 1e-3;        // stop when the update moves < this
+  int max_iterations = 10;           // Gauss-Newton cap (palm; joint refinement)
+  double tolerance_px = 1e-3;        // palm: stop when the update moves < this
+  // The joint refinement stops when an iteration lowers the cost by less
+  // than this fraction of it. Exact input keeps converging geometrically and
+  // runs to max_iterations; on noisy input the last percent of the cost is
+  // well inside the noise (on STB at 3 px, 1e-2 and 0 differ by 0.001 AUC)
+  // and the iterations it took were half the lift's time.
+  double refine_tolerance = 1e-2;
+  // Levenberg-Marquardt steps per finger chain in the decomposed solve,
+  // before the joint refinement, for chains with observed middle joints.
+  // (A chain seen only at its tip is left to the joint refinement: the tip
+  // search already fits its one point.)
+  int chain_iterations = 2;
   bool use_all_joints = true;        // use PIP/DIP/CMC when present
   // Weight of the "least bent" prior (the paper's l1 choice) against the
   // reprojection error, for what the keypoints leave undetermined (a tip's
