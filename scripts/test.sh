@@ -29,8 +29,13 @@ if [ "${HANDLIFT_SKIP_ASAN:-0}" != 1 ]; then
     -DCMAKE_CXX_FLAGS_RELEASE=-O1 -DHANDLIFT_SANITIZE=ON >/dev/null
   cmake --build "$asan" -j "$jobs"
   phase "ASan+UBSan tests"
+  # Tests that assert real-time behaviour (no frame dropped at 60 Hz) run in
+  # the Release pass only: under the sanitizers every call is several times
+  # slower, so such an assertion would measure the instrumentation.
+  realtime_only='ClientToolTest\.OutputEqualsHandliftLiftSequenceInLockStepAndAt60Hz'
+
   ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:strict_string_checks=1} \
   UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1} \
-    ctest --test-dir "$asan" --output-on-failure -j "$jobs"
+    ctest --test-dir "$asan" --output-on-failure -j "$jobs" -E "$realtime_only"
 fi
 phase "all tests passed"

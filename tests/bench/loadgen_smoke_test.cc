@@ -87,7 +87,7 @@ LoadgenOptions Smoke(const SpawnedServer& s) {
   o.rate_hz = 30;
   o.warmup_s = 1;
   o.warmup_until_calibrated = true;
-  o.warmup_max_s = 30;
+  o.warmup_max_s = 30 * HANDLIFT_TEST_TIME_SCALE;  // calibrations finish first
   o.duration_s = 2;
   o.drain_s = 5;
   o.channels = 2;

@@ -129,7 +129,7 @@ TEST_F(ServiceTest, CalibrationCompletesInStreamAndReturningUserSkipsIt) {
   auto tracking = [](const std::vector<v1::PoseOut>& r) {
     return !r.empty() && r.back().calibration_state() == v1::CALIBRATION_STATE_TRACKING;
   };
-  const absl::Time end = absl::Now() + absl::Seconds(20);
+  const absl::Time end = absl::Now() + absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE);
   while (!tracking(stream.replies()) && absl::Now() < end) {
     ASSERT_TRUE(stream.Write(in.frames[sent % in.frames.size()]));
     ++sent;
