@@ -18,6 +18,7 @@
 
 #include "accuracy.h"
 #include "handlift/client/client.h"
+#include "handlift/client/handlift_client_c.h"
 #include "tool_files.h"
 
 namespace handlift::client::tool {
@@ -79,25 +80,11 @@ int Error(const std::string& message) {
 }
 
 std::string StatusText(const grpc::Status& s) {
-  static const char* const kNames[] = {"OK",
-                                       "CANCELLED",
-                                       "UNKNOWN",
-                                       "INVALID_ARGUMENT",
-                                       "DEADLINE_EXCEEDED",
-                                       "NOT_FOUND",
-                                       "ALREADY_EXISTS",
-                                       "PERMISSION_DENIED",
-                                       "RESOURCE_EXHAUSTED",
-                                       "FAILED_PRECONDITION",
-                                       "ABORTED",
-                                       "OUT_OF_RANGE",
-                                       "UNIMPLEMENTED",
-                                       "INTERNAL",
-                                       "UNAVAILABLE",
-                                       "DATA_LOSS",
-                                       "UNAUTHENTICATED"};
+  // The C ABI's names are gRPC's code names (its codes are gRPC's).
   const int c = static_cast<int>(s.error_code());
-  const std::string name = c >= 0 && c <= 16 ? kNames[c] : std::to_string(c);
+  const std::string name = c >= HL_OK && c <= HL_UNAUTHENTICATED
+                               ? hl_status_name(static_cast<hl_status>(c))
+                               : std::to_string(c);
   return name + ": " + s.error_message();
 }
 
