@@ -111,6 +111,18 @@ Joints3 ForwardKinematics(const HandProfile& profile, const HandPose& pose) {
   return ForwardKinematics(profile, PalmShape::FromProfile(profile), pose);
 }
 
+void FingerChainInHand(const HandProfile& profile, const PalmShape& palm, const HandPose& pose,
+                       int f, const Eigen::Vector3d& thumb_dir_in_hand,
+                       const Eigen::Vector3d& base, Eigen::Vector3d* out) {
+  FingerFrame frame;
+  Eigen::Vector3d rest;
+  FingerRestFrameInHand(profile, palm, f, thumb_dir_in_hand, &rest, &frame.normal);
+  frame.base = base;
+  frame.direction =
+      std::cos(pose.gamma[f]) * rest + std::sin(pose.gamma[f]) * frame.normal.cross(rest);
+  PlanarChain(frame, profile.bone_length[f].data(), pose.theta[f].data(), NumBones(f), out);
+}
+
 Joints3 ForwardKinematics(const HandProfile& profile, const PalmShape& palm, const HandPose& pose) {
   Joints3 h;  // hand frame first
   h[kWrist] = palm.points[0];
@@ -122,13 +134,8 @@ Joints3 ForwardKinematics(const HandProfile& profile, const PalmShape& palm, con
   h[kThumbCmc] = palm.cmc;
   h[kThumbMcp] = palm.cmc + profile.kappa_thumb * thumb_dir;
   for (int f = 0; f < kNumFingers; ++f) {
-    FingerFrame frame;
-    Eigen::Vector3d rest;
-    FingerRestFrameInHand(profile, palm, f, thumb_dir, &rest, &frame.normal);
-    frame.base = h[BaseJoint(f)];
-    frame.direction = std::cos(pose.gamma[f]) * rest + std::sin(pose.gamma[f]) * frame.normal.cross(rest);
     Eigen::Vector3d chain[3];
-    PlanarChain(frame, profile.bone_length[f].data(), pose.theta[f].data(), NumBones(f), chain);
+    FingerChainInHand(profile, palm, pose, f, thumb_dir, h[BaseJoint(f)], chain);
     for (int k = 0; k < NumBones(f); ++k) h[ChainJoint(f, k + 1)] = chain[k];
   }
   Joints3 out;

@@ -630,16 +630,10 @@ class FrameSolver {
   // MCP, IP and tip (camera frame) into (*out)[kThumbMcp..kThumbTip].
   void ThumbJoints(const HandPose& pose, Joints3* out) const {
     const Eigen::Vector3d dir = ThumbDirection(palm_, pose.thumb_tau, pose.thumb_spread);
-    FingerFrame frame;
-    Eigen::Vector3d rest;
-    FingerRestFrameInHand(profile_, palm_, kThumb, dir, &rest, &frame.normal);
-    frame.base = palm_.cmc + profile_.kappa_thumb * dir;
-    frame.direction = std::cos(pose.gamma[kThumb]) * rest +
-                      std::sin(pose.gamma[kThumb]) * frame.normal.cross(rest);
+    const Eigen::Vector3d mcp = palm_.cmc + profile_.kappa_thumb * dir;
     Eigen::Vector3d chain[3];
-    PlanarChain(frame, profile_.bone_length[kThumb].data(), pose.theta[kThumb].data(),
-                NumBones(kThumb), chain);
-    (*out)[kThumbMcp] = pose.hand_rotation * frame.base + pose.wrist;
+    FingerChainInHand(profile_, palm_, pose, kThumb, dir, mcp, chain);
+    (*out)[kThumbMcp] = pose.hand_rotation * mcp + pose.wrist;
     for (int k = 0; k < NumBones(kThumb); ++k) {
       (*out)[ChainJoint(kThumb, k + 1)] = pose.hand_rotation * chain[k] + pose.wrist;
     }

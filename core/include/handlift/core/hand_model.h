@@ -94,6 +94,14 @@ void FingerRestFrameInHand(const HandProfile& profile, const PalmShape& palm,
                            Eigen::Vector3d* rest_direction,
                            Eigen::Vector3d* normal);
 
+// Finger f's joints beyond its base, in the hand frame, for the plane angle
+// and bends of `pose`, the base at `base` (for the thumb: its MCP, which
+// thumb_dir_in_hand places): NumBones(f) points into `out`.
+void FingerChainInHand(const HandProfile& profile, const PalmShape& palm,
+                       const HandPose& pose, int f,
+                       const Eigen::Vector3d& thumb_dir_in_hand,
+                       const Eigen::Vector3d& base, Eigen::Vector3d* out);
+
 // Points of a planar chain: f_k = base + dir * sum_l d_l cos(phi_l) +
 // normal * sum_l d_l sin(phi_l) (eq. 1), k = 1..n.
 void PlanarChain(const FingerFrame& frame, const double* bone_length,
