@@ -24,6 +24,8 @@ namespace {
 using ::testing::HasSubstr;
 using testing::Auc;
 using testing::Project;
+using testing::ReadStbJoints;
+using testing::kStbCamera;
 
 // The acceptance protocol of issue 3 for one synthetic user: 120 frames of
 // varied poses (every 10th frame of a 40 s sequence) with all 21 joints and
@@ -310,23 +312,11 @@ TEST(CalibratorTest, WithoutAKnownLengthTheScaleComesFromTheInitialProfileAndSay
 // ---- acceptance 2: STB, lengths from its 2D alone ----
 
 TEST(CalibratorTest, StbLengthsFromTwoDimensionsLiftWithAlignedAucAbove094) {
-  const std::string dir = std::string(HANDLIFT_SHARED_DIR) + "/data/stb_b1counting";
-  std::ifstream in(dir + "/joints3d.csv");
-  if (!in) GTEST_SKIP() << "../shared/data/stb_b1counting is absent: STB calibration not checked";
-  std::string line;
-  std::getline(in, line);
-  std::vector<Joints3> truth;
-  while (std::getline(in, line)) {
-    int f, j;
-    double x, y, z;
-    char c;
-    std::istringstream ss(line);
-    ss >> f >> c >> j >> c >> x >> c >> y >> c >> z;
-    if (f >= static_cast<int>(truth.size())) truth.resize(f + 1);
-    truth[f][j] = Eigen::Vector3d(x, y, z) / 1000.0;
-  }
+  const std::optional<std::vector<Joints3>> stb = ReadStbJoints();
+  if (!stb) GTEST_SKIP() << "../shared/data/stb_b1counting is absent: STB calibration not checked";
+  const std::vector<Joints3>& truth = *stb;
   ASSERT_EQ(truth.size(), 1500u);
-  const CameraIntrinsics cam{822.79041, 822.79041, 318.47345, 250.31296, 640, 480};
+  const CameraIntrinsics cam = kStbCamera;
   // kappa_I from the ground truth, as the paper does (FL^{a,e}).
   std::vector<double> ki;
   for (const Joints3& t : truth) ki.push_back((t[kIndexMcp] - t[kWrist]).norm());

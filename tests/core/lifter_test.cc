@@ -17,6 +17,8 @@ namespace {
 
 using testing::Auc;
 using testing::Project;
+using testing::ReadStbJoints;
+using testing::kStbCamera;
 
 SynthSequence Sequence(uint64_t seed, Handedness hand = Handedness::kRight,
                        SynthCamera cam = SynthCamera::kEgocentric, int frames = 120) {
@@ -297,22 +299,14 @@ TEST(CalibrateFrom3DTest, RecoversASyntheticUser) {
 class StbTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    const std::string dir = std::string(HANDLIFT_SHARED_DIR) + "/data/stb_b1counting";
-    std::ifstream in(dir + "/joints3d.csv");
-    if (!in) GTEST_SKIP() << "../shared/data/stb_b1counting is absent: STB accuracy not checked";
-    std::string line;
-    std::getline(in, line);
-    while (std::getline(in, line)) {
-      int f, j;
-      double x, y, z;
-      char c;
-      std::istringstream ss(line);
-      ss >> f >> c >> j >> c >> x >> c >> y >> c >> z;
-      if (f >= static_cast<int>(frames_.size())) frames_.resize(f + 1);
-      frames_[f].Set(j, Eigen::Vector3d(x, y, z) / 1000.0);
+    const std::optional<std::vector<Joints3>> stb = ReadStbJoints();
+    if (!stb) GTEST_SKIP() << "../shared/data/stb_b1counting is absent: STB accuracy not checked";
+    for (const Joints3& t : *stb) {
+      Keypoints3D k;
+      for (int j = 0; j < kNumJoints; ++j) k.Set(j, t[j]);
+      frames_.push_back(k);
     }
-    // camera.json of the sequence (checked by the io tests; fixed here).
-    camera_ = {822.79041, 822.79041, 318.47345, 250.31296, 640, 480};
+    camera_ = kStbCamera;
     auto p = CalibrateFrom3D(frames_, Handedness::kLeft, HandProfile::DefaultAdult(Handedness::kLeft));
     ASSERT_TRUE(p.ok()) << p.status();
     profile_ = *p;

@@ -3,7 +3,11 @@
 #ifndef HANDLIFT_TESTS_CORE_TEST_UTIL_H_
 #define HANDLIFT_TESTS_CORE_TEST_UTIL_H_
 
+#include <fstream>
+#include <optional>
 #include <random>
+#include <sstream>
+#include <string>
 #include <vector>
 
 #include "handlift/core/lifter.h"
@@ -23,6 +27,28 @@ inline Keypoints2D Project(const CameraIntrinsics& cam, const Joints3& joints, J
   }
   return k;
 }
+
+// The shared STB B1Counting ground truth (joints3d.csv, mm -> m) and its
+// camera (camera.json, fixed here: checked by the io tests), or nullopt if
+// ../shared is absent. Core tests read it without the io library.
+inline std::optional<std::vector<Joints3>> ReadStbJoints() {
+  std::ifstream in(std::string(HANDLIFT_SHARED_DIR) + "/data/stb_b1counting/joints3d.csv");
+  if (!in) return std::nullopt;
+  std::string line;
+  std::getline(in, line);
+  std::vector<Joints3> truth;
+  while (std::getline(in, line)) {
+    int f, j;
+    double x, y, z;
+    char c;
+    std::istringstream ss(line);
+    ss >> f >> c >> j >> c >> x >> c >> y >> c >> z;
+    if (f >= static_cast<int>(truth.size())) truth.resize(f + 1);
+    truth[f][j] = Eigen::Vector3d(x, y, z) / 1000.0;
+  }
+  return truth;
+}
+inline const CameraIntrinsics kStbCamera{822.79041, 822.79041, 318.47345, 250.31296, 640, 480};
 
 // Area under the PCK curve over 20..50 mm in 2 mm steps, normalised to [0,1].
 inline double Auc(const std::vector<double>& errors_mm) {

@@ -182,6 +182,19 @@ bool StreamClient::WaitForCount(size_t n, absl::Duration timeout) {
   return WaitUntil([n](const std::vector<v1::PoseOut>& r) { return r.size() >= n; }, timeout);
 }
 
+bool StreamUntilTracking(StreamClient& stream, const std::vector<v1::FrameIn>& frames,
+                         absl::Duration timeout) {
+  auto tracking = [](const std::vector<v1::PoseOut>& r) {
+    return !r.empty() && r.back().calibration_state() == v1::CALIBRATION_STATE_TRACKING;
+  };
+  const absl::Time end = absl::Now() + timeout;
+  for (size_t sent = 0; !tracking(stream.replies()); ++sent) {
+    if (absl::Now() >= end || !stream.Write(frames[sent % frames.size()])) return false;
+    stream.WaitForCount(sent + 1, absl::Milliseconds(50));
+  }
+  return true;
+}
+
 std::vector<v1::PoseOut> StreamClient::replies() const {
   absl::MutexLock lock(&mu_);
   return replies_;

@@ -97,6 +97,13 @@ class StreamClient {
   grpc::Status status_;
 };
 
+// Writes `frames` round and round, one at a time (each reply waited for up
+// to 50 ms, as a live client would pace), until the newest reply is
+// TRACKING — the session has finished calibrating — or `timeout`. False if a
+// write failed or the time ran out.
+bool StreamUntilTracking(StreamClient& stream, const std::vector<v1::FrameIn>& frames,
+                         absl::Duration timeout);
+
 // GET http://127.0.0.1:port/path; the body, or "" on failure.
 std::string HttpGet(int port, const std::string& path);
 

@@ -125,20 +125,12 @@ TEST_F(ServiceTest, CalibrationCompletesInStreamAndReturningUserSkipsIt) {
 
   StreamClient stream(stub(), open.session_id(), open.resume_token());
   // Keep streaming (the calibration runs off the hot path) until the switch.
-  size_t sent = 0;
-  auto tracking = [](const std::vector<v1::PoseOut>& r) {
-    return !r.empty() && r.back().calibration_state() == v1::CALIBRATION_STATE_TRACKING;
-  };
-  const absl::Time end = absl::Now() + absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE);
-  while (!tracking(stream.replies()) && absl::Now() < end) {
-    ASSERT_TRUE(stream.Write(in.frames[sent % in.frames.size()]));
-    ++sent;
-    stream.WaitForCount(sent, absl::Milliseconds(50));
-  }
+  const bool calibrated = StreamUntilTracking(stream, in.frames,
+                                              absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE));
   stream.WritesDone();
   ASSERT_TRUE(stream.Finish().ok());
   std::vector<v1::PoseOut> replies = stream.replies();
-  ASSERT_TRUE(tracking(replies)) << "calibration never finished; " << replies.size() << " replies";
+  ASSERT_TRUE(calibrated) << "calibration never finished; " << replies.size() << " replies";
 
   // Poses kept flowing while calibrating, with rising progress, then the
   // switch: TRACKING, CALIBRATED, generation 1, and it stays switched.

@@ -191,17 +191,8 @@ TEST(SpawnedServerTest, ServesDrainsOnSigtermAndProfilesSurviveARestart) {
     v1::OpenSessionResponse open =
         MustOpen(stub.get(), OpenRequest(in, "erin", v1::CALIBRATION_MODE_AUTO, /*frames=*/40));
     StreamClient stream(stub.get(), open.session_id(), open.resume_token());
-    size_t sent = 0;
-    auto tracking = [](const std::vector<v1::PoseOut>& r) {
-      return !r.empty() && r.back().calibration_state() == v1::CALIBRATION_STATE_TRACKING;
-    };
-    const absl::Time end = absl::Now() + absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE);
-    while (!tracking(stream.replies()) && absl::Now() < end) {
-      ASSERT_TRUE(stream.Write(in.frames[sent % in.frames.size()]));
-      ++sent;
-      stream.WaitForCount(sent, absl::Milliseconds(50));
-    }
-    ASSERT_TRUE(tracking(stream.replies()));
+    ASSERT_TRUE(
+        StreamUntilTracking(stream, in.frames, absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE)));
     EXPECT_EQ(stream.replies().back().profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
     const std::string metrics = HttpGet(metrics_port, "/metrics");
     EXPECT_THAT(metrics, HasSubstr("handlift_calibrations_total{result=\"ok\"} 1"));
