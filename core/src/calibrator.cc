@@ -31,10 +31,13 @@ namespace {
 // The lifts the calibrator compares and adjusts run to convergence: sequence
 // costs decide between rounds here, and the calibrator runs off the hot path
 // (the default stops when the last percent of the cost is inside the noise,
-// for speed; with it the STB estimate settles elsewhere).
+// for speed; with it the STB estimate settles elsewhere). They also clamp
+// angles at their limits rather than hold them (LiftOptions::hold_bounds):
+// measured on STB from 2D, aligned AUC 0.949 against 0.938.
 LiftOptions CalibrationLiftOptions() {
   LiftOptions o;
   o.refine_tolerance = 0;
+  o.hold_bounds = false;
   return o;
 }
 

@@ -43,6 +43,7 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   }
   const int n = t.n_;
   const double inv_cell = n / (2.0 * t.length_);
+  t.inv_cell_ = inv_cell;
   int samples = options.samples_per_joint;
   if (samples == 0) samples = num_bones == 3 ? std::max(48, n / 2) : std::max(256, 4 * n);
 
@@ -143,21 +144,25 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   return t;
 }
 
+size_t FingerTable::CellIndex(double a, double b) const {
+  // Clamped in floating point first, so that truncation is floor and NaN
+  // lands in cell 0.
+  const double top = n_ - 1;
+  double u = (a + length_) * inv_cell_, v = (b + length_) * inv_cell_;
+  u = u > 0 ? std::min(u, top) : 0.0;
+  v = v > 0 ? std::min(v, top) : 0.0;
+  return static_cast<size_t>(u) * n_ + static_cast<size_t>(v);
+}
+
 void FingerTable::Lookup(double a, double b, double* theta, bool* reachable) const {
-  const double inv_cell = n_ / (2.0 * length_);
-  const int ia = std::clamp(static_cast<int>(std::floor((a + length_) * inv_cell)), 0, n_ - 1);
-  const int ib = std::clamp(static_cast<int>(std::floor((b + length_) * inv_cell)), 0, n_ - 1);
-  const size_t c = static_cast<size_t>(ia) * n_ + ib;
+  const size_t c = CellIndex(a, b);
   for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cells_[c].theta[k];
   if (reachable != nullptr) *reachable = reached_[c] != 0;
 }
 
 void FingerTable::LookupWithTip(double a, double b, double* theta, double* tip_a,
                                 double* tip_b) const {
-  const double inv_cell = n_ / (2.0 * length_);
-  const int ia = std::clamp(static_cast<int>(std::floor((a + length_) * inv_cell)), 0, n_ - 1);
-  const int ib = std::clamp(static_cast<int>(std::floor((b + length_) * inv_cell)), 0, n_ - 1);
-  const Cell& cell = cells_[static_cast<size_t>(ia) * n_ + ib];
+  const Cell& cell = cells_[CellIndex(a, b)];
   for (int k = 0; k < num_bones_; ++k) theta[k] = qmin_[k] + qscale_[k] * cell.theta[k];
   *tip_a = cell.tip[0] * (length_ / 32767.0);
   *tip_b = cell.tip[1] * (length_ / 32767.0);

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "fast_math.h"
+
 namespace handlift {
 namespace {
 
@@ -48,8 +50,8 @@ PalmShape PalmShape::FromProfile(const HandProfile& p) {
 }
 
 Eigen::Vector3d ThumbDirection(const PalmShape& palm, double tau, double spread) {
-  return std::cos(spread) * palm.u_root +
-         std::sin(spread) * (std::cos(tau) * palm.radial_root + std::sin(tau) * palm.normal_root);
+  const internal::SinCos s = internal::FastSinCos(spread), t = internal::FastSinCos(tau);
+  return s.cos * palm.u_root + s.sin * (t.cos * palm.radial_root + t.sin * palm.normal_root);
 }
 
 Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, double spread) {
@@ -58,7 +60,11 @@ Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau, dou
 
 void ThumbAnglesFromDirection(const HandProfile& profile, const Eigen::Vector3d& dir,
                               double* tau, double* spread) {
-  const PalmShape palm = PalmShape::FromProfile(profile);
+  ThumbAnglesFromDirection(PalmShape::FromProfile(profile), dir, tau, spread);
+}
+
+void ThumbAnglesFromDirection(const PalmShape& palm, const Eigen::Vector3d& dir, double* tau,
+                              double* spread) {
   const Eigen::Vector3d d = dir.normalized();
   const double c = d.dot(palm.u_root);
   const Eigen::Vector3d w = d - c * palm.u_root;
@@ -67,7 +73,11 @@ void ThumbAnglesFromDirection(const HandProfile& profile, const Eigen::Vector3d&
 }
 
 Eigen::Matrix3d RelativeRotation(const HandProfile& profile, const HandPose& pose) {
-  const PalmShape palm = PalmShape::FromProfile(profile);
+  return RelativeRotation(profile, PalmShape::FromProfile(profile), pose);
+}
+
+Eigen::Matrix3d RelativeRotation(const HandProfile& profile, const PalmShape& palm,
+                                 const HandPose& pose) {
   auto r = [&](double tau, double spread) {
     // Spread turns u_root toward radial_root, tau about u_root toward v_P.
     const Eigen::Matrix3d r_tau = Eigen::AngleAxisd(-tau, palm.u_root).toRotationMatrix();
@@ -101,8 +111,9 @@ void PlanarChain(const FingerFrame& frame, const double* bone_length, const doub
   double phi = 0, a = 0, b = 0;
   for (int k = 0; k < n; ++k) {
     phi += theta[k];
-    a += bone_length[k] * std::cos(phi);
-    b += bone_length[k] * std::sin(phi);
+    const internal::SinCos sc = internal::FastSinCos(phi);
+    a += bone_length[k] * sc.cos;
+    b += bone_length[k] * sc.sin;
     out[k] = frame.base + a * frame.direction + b * frame.normal;
   }
 }
@@ -118,8 +129,8 @@ void FingerChainInHand(const HandProfile& profile, const PalmShape& palm, const 
   Eigen::Vector3d rest;
   FingerRestFrameInHand(profile, palm, f, thumb_dir_in_hand, &rest, &frame.normal);
   frame.base = base;
-  frame.direction =
-      std::cos(pose.gamma[f]) * rest + std::sin(pose.gamma[f]) * frame.normal.cross(rest);
+  const internal::SinCos g = internal::FastSinCos(pose.gamma[f]);
+  frame.direction = g.cos * rest + g.sin * frame.normal.cross(rest);
   PlanarChain(frame, profile.bone_length[f].data(), pose.theta[f].data(), NumBones(f), out);
 }
 

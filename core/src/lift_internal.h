@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "fast_math.h"
 #include "handlift/core/finger_table.h"
 #include "handlift/core/hand_model.h"
 #include "handlift/core/hand_profile.h"
@@ -27,7 +28,10 @@ inline Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
 inline Eigen::Matrix3d ExpSO3(const Eigen::Vector3d& w) {
   const double t = w.norm();
   if (t < 1e-12) return Eigen::Matrix3d::Identity() + Skew(w);
-  return Eigen::AngleAxisd(t, w / t).toRotationMatrix();
+  const Eigen::Vector3d a = w / t;
+  const SinCos sc = FastSinCos(t);
+  const Eigen::Matrix3d k = Skew(a);
+  return Eigen::Matrix3d::Identity() + sc.sin * k + (1 - sc.cos) * (k * k);
 }
 
 // Angle of the rotation R_a^T R_b.
@@ -35,6 +39,59 @@ inline double RotationDistance(const Eigen::Matrix3d& a, const Eigen::Matrix3d& 
   const double c = 0.5 * ((a.transpose() * b).trace() - 1.0);
   return std::acos(std::clamp(c, -1.0, 1.0));
 }
+
+// Small dense Cholesky, unrolled by the compiler for fixed N: the lift
+// solves thousands of 4 x 4 to 8 x 8 systems per second, where a general
+// factorisation's bookkeeping costs more than the arithmetic.
+template <int N>
+struct SmallCholesky {
+  Eigen::Matrix<double, N, N> l;  // lower triangle used
+  double inv_diag[N];
+
+  // Factorises a symmetric matrix (lower triangle read); false unless it is
+  // numerically positive definite.
+  bool Factor(const Eigen::Matrix<double, N, N>& a) {
+    for (int j = 0; j < N; ++j) {
+      double d = a(j, j);
+      for (int k = 0; k < j; ++k) d -= l(j, k) * l(j, k);
+      if (!(d > 0)) return false;
+      const double root = std::sqrt(d);
+      l(j, j) = root;
+      inv_diag[j] = 1.0 / root;
+      for (int i = j + 1; i < N; ++i) {
+        double v = a(i, j);
+        for (int k = 0; k < j; ++k) v -= l(i, k) * l(j, k);
+        l(i, j) = v * inv_diag[j];
+      }
+    }
+    return true;
+  }
+  // b <- L^-1 b, column by column.
+  template <int M>
+  void SolveLower(Eigen::Matrix<double, N, M>* b) const {
+    for (int c = 0; c < M; ++c) {
+      for (int i = 0; i < N; ++i) {
+        double v = (*b)(i, c);
+        for (int k = 0; k < i; ++k) v -= l(i, k) * (*b)(k, c);
+        (*b)(i, c) = v * inv_diag[i];
+      }
+    }
+  }
+  // b <- L^-T b.
+  void SolveUpper(Eigen::Matrix<double, N, 1>* b) const {
+    for (int i = N - 1; i >= 0; --i) {
+      double v = (*b)(i);
+      for (int k = i + 1; k < N; ++k) v -= l(k, i) * (*b)(k);
+      (*b)(i) = v * inv_diag[i];
+    }
+  }
+  // x = A^-1 b.
+  Eigen::Matrix<double, N, 1> Solve(Eigen::Matrix<double, N, 1> b) const {
+    SolveLower<1>(&b);
+    SolveUpper(&b);
+    return b;
+  }
+};
 
 // The plane of one finger in the camera frame and everything the chain
 // solver needs about it.
@@ -49,7 +106,8 @@ struct Chain {
   double gamma_min = 0, gamma_max = 0;
   // In-plane direction v for plane angle gamma.
   Eigen::Vector3d Direction(double gamma) const {
-    return std::cos(gamma) * rest + std::sin(gamma) * normal.cross(rest);
+    const SinCos g = FastSinCos(gamma);
+    return g.cos * rest + g.sin * normal.cross(rest);
   }
   // Chain joints for (gamma, theta).
   void Points(double gamma, const double* theta, Eigen::Vector3d* out) const {
@@ -82,14 +140,15 @@ struct Chain {
   }
 };
 
-// Sum of weighted squared residuals of the chain joints a model observes.
+// Sum of weighted squared residuals of the chain joints a model observes,
+// the plane's in-plane direction given as v.
 // Model: kDim, Uses(joint, is_tip), Weight(joint), Residual(joint, q),
 // Jacobian(joint, q).
 template <class Model>
-double ChainReproj(const Chain& c, const Model& model, double gamma, const double* theta,
-                   int* used) {
+double ChainReprojAlong(const Chain& c, const Model& model, const Eigen::Vector3d& v,
+                        const double* theta, int* used) {
   Eigen::Vector3d pts[3];
-  c.Points(gamma, theta, pts);
+  PlanarChain(FingerFrame{c.base, v, c.normal}, c.bones, theta, c.num_bones, pts);
   double cost = 0;
   int u = 0;
   for (int k = 0; k < c.num_bones; ++k) {
@@ -100,6 +159,13 @@ double ChainReproj(const Chain& c, const Model& model, double gamma, const doubl
   }
   if (used != nullptr) *used = u;
   return cost;
+}
+
+// The same for plane angle gamma.
+template <class Model>
+double ChainReproj(const Chain& c, const Model& model, double gamma, const double* theta,
+                   int* used) {
+  return ChainReprojAlong(c, model, c.Direction(gamma), theta, used);
 }
 
 // The prior that picks among poses the data leave open: squared distance of
@@ -127,14 +193,17 @@ void RefineChain(const Chain& c, const Model& model, double prior_w, const doubl
     Eigen::Vector4d g = Eigen::Vector4d::Zero();
     const Eigen::Vector3d v = c.Direction(*gamma);
     const Eigen::Vector3d dv = c.normal.cross(v);
-    double phi[3], a_k[3];
+    // a_k: in-plane reach of joint k; dl: d(joint l's bone)/d(phi_l).
+    double a_k[3];
+    Eigen::Vector3d dl[3];
     {
       double p = 0, acc = 0;
       for (int k = 0; k < nb; ++k) {
         p += theta[k];
-        phi[k] = p;
-        acc += c.bones[k] * std::cos(p);
+        const SinCos sc = FastSinCos(p);
+        acc += c.bones[k] * sc.cos;
         a_k[k] = acc;
+        dl[k] = c.bones[k] * (-sc.sin * v + sc.cos * c.normal);
       }
     }
     Eigen::Vector3d pts[3];
@@ -148,9 +217,7 @@ void RefineChain(const Chain& c, const Model& model, double prior_w, const doubl
       dp.col(0) = dv * a_k[k];
       for (int m = 0; m <= k; ++m) {
         Eigen::Vector3d col = Eigen::Vector3d::Zero();
-        for (int l = m; l <= k; ++l) {
-          col += c.bones[l] * (-std::sin(phi[l]) * v + std::cos(phi[l]) * c.normal);
-        }
+        for (int l = m; l <= k; ++l) col += dl[l];
         dp.col(m + 1) = col;
       }
       const Eigen::Matrix<double, Model::kDim, 4> j = jq * dp;
@@ -174,7 +241,12 @@ void RefineChain(const Chain& c, const Model& model, double prior_w, const doubl
     for (int tries = 0; tries < 5 && !accepted; ++tries) {
       Eigen::Matrix4d hd = h;
       for (int k = 0; k < 4; ++k) hd(k, k) += mu * (h(k, k) + 1e-12);
-      const Eigen::Vector4d step = -hd.ldlt().solve(g);
+      SmallCholesky<4> chol;
+      if (!chol.Factor(hd)) {
+        mu *= 10;
+        continue;
+      }
+      const Eigen::Vector4d step = -chol.Solve(g);
       if (!step.allFinite()) break;
       const double g2 = std::clamp(*gamma + step(0), c.gamma_min, c.gamma_max);
       double th2[3] = {0, 0, 0};

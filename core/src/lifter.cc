@@ -127,10 +127,11 @@ struct HandSolution {
 
 class FrameSolver {
  public:
-  FrameSolver(const HandProfile& profile, const HandTables& tables, const LiftOptions& options,
-              const Projector& proj, const Observations& obs, const HandPose* previous)
+  FrameSolver(const HandProfile& profile, const PalmShape& palm, const HandTables& tables,
+              const LiftOptions& options, const Projector& proj, const Observations& obs,
+              const HandPose* previous)
       : profile_(profile),
-        palm_(PalmShape::FromProfile(profile)),
+        palm_(palm),
         tables_(tables),
         options_(options),
         proj_(proj),
@@ -154,13 +155,22 @@ class FrameSolver {
       }
       candidates.push_back(s);
     };
+    // With the tilt prior, the first pass only finds the candidates and the
+    // noise level, and the refit below converges them: a looser tolerance
+    // there saves iterations without changing the result.
+    const double first_tolerance = options_.tilt_prior > 0
+                                       ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
+                                       : options_.tolerance_px;
     if (previous_ != nullptr) {
-      add(RefinePalm(previous_->hand_rotation, previous_->wrist));
+      add(RefinePalm(previous_->hand_rotation, previous_->wrist, options_.max_iterations,
+                     first_tolerance));
     }
     Eigen::Matrix3d r[2];
     Eigen::Vector3d o[2];
     const int n = WeakPerspectiveInit(r, o);
-    for (int i = 0; i < n; ++i) add(RefinePalm(r[i], o[i]));
+    for (int i = 0; i < n; ++i) {
+      add(RefinePalm(r[i], o[i], options_.max_iterations, first_tolerance));
+    }
     // The palm's residual tells the noise level (its 2n - 6 degrees of
     // freedom). The priors are weighed by it, as MAP weights are: exact input
     // is barely biased, noisy input is steadied. The palms are refit with
@@ -178,7 +188,7 @@ class FrameSolver {
         std::vector<PalmSolution> refit;
         refit.swap(candidates);
         for (const PalmSolution& c : refit) {
-          PalmSolution again = RefinePalm(c.rotation, c.wrist, 4);
+          PalmSolution again = RefinePalm(c.rotation, c.wrist, 4, options_.tolerance_px);
           again.iterations += c.iterations;
           add(again);
         }
@@ -220,6 +230,7 @@ class FrameSolver {
 
  private:
   static constexpr double kTemporalPxPerRad = 5.0;
+  static constexpr double kFirstPassTolerancePx = 0.05;
   // Noise estimates are kept within these (pixels): the floor keeps the
   // priors as tie-breakers where the data say nothing at all.
   static constexpr double kMinNoisePx = 0.1;
@@ -317,8 +328,8 @@ class FrameSolver {
   }
 
   // Levenberg-Marquardt on the 6-dof rigid palm.
-  PalmSolution RefinePalm(Eigen::Matrix3d r, Eigen::Vector3d o, int max_iterations = 0) const {
-    if (max_iterations <= 0) max_iterations = options_.max_iterations;
+  PalmSolution RefinePalm(Eigen::Matrix3d r, Eigen::Vector3d o, int max_iterations,
+                          double tolerance_px) const {
     PalmSolution s;
     if (!r.allFinite() || !o.allFinite() || o.z() <= kMinDepth) return s;
     double cost = PalmCost(r, o);
@@ -348,11 +359,16 @@ class FrameSolver {
         g.head<3>() += jt.transpose() * TiltResidual(r, o);
       }
       bool accepted = false;
-      Eigen::Matrix<double, 6, 1> step;
+      Eigen::Matrix<double, 6, 1> step = Eigen::Matrix<double, 6, 1>::Zero();
       for (int tries = 0; tries < 6 && !accepted; ++tries) {
         Eigen::Matrix<double, 6, 6> hd = h;
         for (int k = 0; k < 6; ++k) hd(k, k) += mu * (h(k, k) + 1e-9);
-        step = -hd.llt().solve(g);  // damped normal matrix: positive definite
+        internal::SmallCholesky<6> chol;
+        if (!chol.Factor(hd)) {
+          mu *= 10;
+          continue;
+        }
+        step = -chol.Solve(g);
         const Eigen::Matrix3d r2 = ExpSO3(step.head<3>()) * r;
         const Eigen::Vector3d o2 = o + step.tail<3>();
         const double c2 = o2.z() > kMinDepth ? PalmCost(r2, o2) : std::numeric_limits<double>::infinity();
@@ -370,7 +386,7 @@ class FrameSolver {
       // the image (rotation times the palm size, translation over depth).
       const double move_px = proj_.fx * (step.head<3>().norm() * profile_.kappa_index +
                                          step.tail<3>().norm()) / std::max(o.z(), kMinDepth);
-      if (!accepted || move_px < options_.tolerance_px) {
+      if (!accepted || move_px < tolerance_px) {
         ++it;
         break;
       }
@@ -427,7 +443,7 @@ class FrameSolver {
       if (s[i] <= kMinDepth) continue;
       const Eigen::Vector3d dir_cam = (s[i] * d - o).normalized();
       double t, sp;
-      ThumbAnglesFromDirection(profile_, palm.rotation.transpose() * dir_cam, &t, &sp);
+      ThumbAnglesFromDirection(palm_, palm.rotation.transpose() * dir_cam, &t, &sp);
       const double t0 = t, s0 = sp;
       ClampThumb(&t, &sp);
       if (std::abs(t - t0) < 1e-9 && std::abs(sp - s0) < 1e-9) ++feasible;
@@ -476,39 +492,51 @@ class FrameSolver {
     // the table's stored tip then saves the chain's trigonometry.
     const bool tip_only = TipOnly(c);
     const Eigen::Vector3d side = c.normal.cross(c.rest);
+    // The plane-angle limits as directions: most samples along a ray fall
+    // outside them, and the clamped ones need no trigonometry.
+    const double inv_length = 1.0 / c.length;
+    const internal::SinCos lo_dir = internal::FastSinCos(c.gamma_min);
+    const internal::SinCos hi_dir = internal::FastSinCos(c.gamma_max);
     double best = std::numeric_limits<double>::infinity();
     for (int i = 0; i < count; ++i) {
       const Eigen::Vector3d q = (lo + i * step) * d;
       const Eigen::Vector3d e = q - c.base;
       const double b = e.dot(c.normal);
       const double x = e.dot(c.rest), y = e.dot(side);
-      // Plane angle psi (folded into [-pi/2, pi/2] with a signed a) and the
-      // in-plane direction v, without trigonometry unless psi is clamped.
-      double r = std::hypot(x, y);
+      // Plane angle psi, folded into [-pi/2, pi/2] with a signed a, as the
+      // direction (cx, sy); limits (within (-pi/2, pi/2]) compared by the
+      // sign of a cross product.
+      double r = std::sqrt(x * x + y * y);
       double cx = r > 0 ? x / r : 1.0, sy = r > 0 ? y / r : 0.0;
       if (cx < 0) {
         cx = -cx;
         sy = -sy;
         r = -r;
       }
-      double g = std::atan2(sy, cx);
-      double a = r;
-      if (g < c.gamma_min || g > c.gamma_max) {
-        g = std::clamp(g, c.gamma_min, c.gamma_max);
-        cx = std::cos(g);
-        sy = std::sin(g);
+      double g, a = r;
+      if (sy * lo_dir.cos - cx * lo_dir.sin < 0) {
+        g = c.gamma_min;
+        cx = lo_dir.cos;
+        sy = lo_dir.sin;
         a = x * cx + y * sy;
+      } else if (sy * hi_dir.cos - cx * hi_dir.sin > 0) {
+        g = c.gamma_max;
+        cx = hi_dir.cos;
+        sy = hi_dir.sin;
+        a = x * cx + y * sy;
+      } else {
+        g = std::atan2(sy, cx);
       }
       double th[3], ta, tb;
       double cost;
+      const Eigen::Vector3d v = cx * c.rest + sy * side;
       if (tip_only) {
-        c.table->LookupWithTip(a / c.length, b / c.length, th, &ta, &tb);
-        const Eigen::Vector3d v = cx * c.rest + sy * side;
+        c.table->LookupWithTip(a * inv_length, b * inv_length, th, &ta, &tb);
         const Eigen::Vector3d tip3 = c.base + c.length * (ta * v + tb * c.normal);
         cost = obs_.w[tip] * proj_.Residual(tip3, obs_.px[tip]).squaredNorm();
       } else {
         c.Lookup(a, b, th);
-        cost = internal::ChainReproj(c, model_, g, th, nullptr);
+        cost = internal::ChainReprojAlong(c, model_, v, th, nullptr);
       }
       cost += internal::ChainPrior(c, prior_w_, g, th, center);
       if (cost < best) {
@@ -554,9 +582,12 @@ class FrameSolver {
     }
   }
 
-  // Everything the data and priors say about a whole pose.
-  double TotalCost(const HandPose& pose, double* reproj_out, int* used_out) const {
+  // Everything the data and priors say about a whole pose; its joints into
+  // *joints_out if given.
+  double TotalCost(const HandPose& pose, double* reproj_out, int* used_out,
+                   Joints3* joints_out = nullptr) const {
     const Joints3 j = ForwardKinematics(profile_, palm_, pose);
+    if (joints_out != nullptr) *joints_out = j;
     double reproj = 0;
     int used = 0;
     for (int i = 0; i < kNumJoints; ++i) {
@@ -590,38 +621,77 @@ class FrameSolver {
     return options_.use_all_joints;
   }
 
+  // The active set of the bounds: an angle at a limit whose gradient
+  // pushes it outward is held there for this step (its row and column
+  // taken out of the normal equations). Clamping the full step instead
+  // would take a step the quadratic model did not predict, and the
+  // Levenberg-Marquardt test would reject it.
+  void FreezeAtBounds(const HandPose& pose, Eigen::Matrix<double, kJointParams, kJointParams>* h,
+                      Eigen::Matrix<double, kJointParams, 1>* g) const {
+    const ModelLimits& l = profile_.limits;
+    auto freeze_if = [&](int k, double v, double lo, double hi) {
+      const double gk = (*g)(k);
+      if ((v <= lo && gk > 0) || (v >= hi && gk < 0)) {
+        h->row(k).setZero();
+        h->col(k).setZero();
+        (*h)(k, k) = 1;
+        (*g)(k) = 0;
+      }
+    };
+    freeze_if(6, pose.thumb_tau, l.tau_min, l.tau_max);
+    freeze_if(7, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
+    for (int f = 0; f < kNumFingers; ++f) {
+      const int o = 8 + 4 * f;
+      freeze_if(o, pose.gamma[f], l.gamma_min, l.gamma_max);
+      for (int k = 0; k < NumBones(f); ++k) {
+        freeze_if(o + 1 + k, pose.theta[f][k], l.theta_min[f][k], l.theta_max[f][k]);
+      }
+    }
+  }
+
   // Solves (H + mu diag(H)) x = -g for the joint problem's block-arrow H:
   // the 8 hand-wide parameters couple to everything, each chain's 4 only to
-  // them. The Schur complement on the hand-wide block costs a few 4 x 4
-  // solves instead of a dense factorisation.
+  // them. With each chain block factorised as L L^T, X = L^-1 H_bG makes the
+  // Schur complement H_GG - X^T X: five 4 x 4 factorisations and one 8 x 8
+  // instead of a dense 28 x 28 one. NaN if a block is not positive definite.
   static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(
       const Eigen::Matrix<double, kJointParams, kJointParams>& h,
       const Eigen::Matrix<double, kJointParams, 1>& g, double mu) {
     constexpr int kG = 8;
-    auto damp = [mu](auto m) {
-      m.diagonal() += mu * (m.diagonal().array() + 1e-12).matrix();
-      return m;
-    };
-    Eigen::Matrix<double, kG, kG> schur = damp(Eigen::Matrix<double, kG, kG>(h.topLeftCorner<kG, kG>()));
+    Eigen::Matrix<double, kJointParams, 1> x;
+    Eigen::Matrix<double, kG, kG> schur = h.topLeftCorner<kG, kG>();
+    schur.diagonal() += mu * (schur.diagonal().array() + 1e-12).matrix();
     Eigen::Matrix<double, kG, 1> rhs = g.head<kG>();
-    Eigen::Matrix<double, 4, kG> inv_bg[kNumFingers];  // H_bb^-1 H_bG
-    Eigen::Vector4d inv_g[kNumFingers];                // H_bb^-1 g_b
+    internal::SmallCholesky<4> chol[kNumFingers];
+    Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
+    Eigen::Vector4d y[kNumFingers];                  // L^-1 g_b
     for (int f = 0; f < kNumFingers; ++f) {
       const int o = kG + 4 * f;
-      const Eigen::Matrix4d hbb = damp(Eigen::Matrix4d(h.block<4, 4>(o, o)));
-      const Eigen::Matrix<double, 4, kG> hbg = h.block<4, kG>(o, 0);
-      // Damped, hence positive definite: the closed-form 4 x 4 inverse is
-      // safe and far cheaper than a general factorisation.
-      const Eigen::Matrix4d inv = hbb.inverse();
-      inv_bg[f] = inv.lazyProduct(hbg);
-      inv_g[f] = inv.lazyProduct(g.segment<4>(o));
-      schur -= hbg.transpose().lazyProduct(inv_bg[f]);
-      rhs -= hbg.transpose().lazyProduct(inv_g[f]);
+      Eigen::Matrix4d hbb = h.block<4, 4>(o, o);
+      hbb.diagonal() += mu * (hbb.diagonal().array() + 1e-12).matrix();
+      if (!chol[f].Factor(hbb)) {
+        x.setConstant(std::numeric_limits<double>::quiet_NaN());
+        return x;
+      }
+      x_bg[f] = h.block<4, kG>(o, 0);
+      chol[f].SolveLower<kG>(&x_bg[f]);
+      y[f] = g.segment<4>(o);
+      chol[f].SolveLower<1>(&y[f]);
+      schur -= x_bg[f].transpose().lazyProduct(x_bg[f]);
+      rhs -= x_bg[f].transpose().lazyProduct(y[f]);
     }
-    Eigen::Matrix<double, kJointParams, 1> x;
-    x.head<kG>() = -schur.llt().solve(rhs);
+    internal::SmallCholesky<kG> schur_chol;
+    if (!schur_chol.Factor(schur)) {
+      x.setConstant(std::numeric_limits<double>::quiet_NaN());
+      return x;
+    }
+    const Eigen::Matrix<double, kG, 1> x_g = -schur_chol.Solve(rhs);
+    x.head<kG>() = x_g;
     for (int f = 0; f < kNumFingers; ++f) {
-      x.segment<4>(kG + 4 * f) = -(inv_g[f] + inv_bg[f].lazyProduct(x.head<kG>()));
+      // H_bb x_b = -(g_b + H_bG x_G)  =>  x_b = -L^-T (y + X x_G).
+      Eigen::Vector4d t = y[f] + x_bg[f].lazyProduct(x_g);
+      chol[f].SolveUpper(&t);
+      x.segment<4>(kG + 4 * f) = -t;
     }
     return x;
   }
@@ -643,19 +713,20 @@ class FrameSolver {
   // R_hand is fitted to every joint (step 5 fits it to X and F), not only
   // to the palm, so the fingers' bounded planes steady the palm under
   // noise. Levenberg-Marquardt over all 27 pose parameters from the
-  // decomposed solution; bounds by projection.
+  // decomposed solution; bounds by an active set (LiftOptions::hold_bounds)
+  // and projection.
   void RefineJointly(HandSolution* sol) const {
     // omega(3) t(3) tau spread, then (gamma, theta_1..3) per finger; the
     // thumb's fourth slot is unused, so every chain block is 4 x 4.
     constexpr int kN = kJointParams;
     auto offset = [](int f) { return 8 + 4 * f; };
     HandPose pose = sol->pose;
-    double cost = TotalCost(pose, nullptr, nullptr);
+    Joints3 q;  // the joints of `pose`
+    double cost = TotalCost(pose, nullptr, nullptr, &q);
     double mu = 1e-3;
     for (int it = 0; it < options_.max_iterations; ++it) {
       Eigen::Matrix<double, kN, kN> h = Eigen::Matrix<double, kN, kN>::Zero();
       Eigen::Matrix<double, kN, 1> g = Eigen::Matrix<double, kN, 1>::Zero();
-      const Joints3 q = ForwardKinematics(profile_, palm_, pose);
       // Thumb angles move x1 and the thumb chain: numeric derivatives.
       Joints3 dq_tau, dq_spread;
       {
@@ -682,54 +753,53 @@ class FrameSolver {
         if (!JointInFit(j)) continue;
         const Eigen::Vector2d res = proj_.Residual(q[j], obs_.px[j]);
         const Eigen::Matrix<double, 2, 3> jq = proj_.Jacobian(q[j]);
-        // Columns this joint depends on: palm 0..5, thumb 6..7, own chain.
-        Eigen::Matrix<double, 2, 12> jr = Eigen::Matrix<double, 2, 12>::Zero();
-        int cols[12];
-        int nc = 0;
-        jr.block<2, 3>(0, 0) = -jq * Skew(q[j] - pose.wrist);
-        jr.block<2, 3>(0, 3) = jq;
-        for (int k = 0; k < 6; ++k) cols[nc++] = k;
+        // The normal equations are filled by blocks of the block-arrow
+        // structure SolveBlockArrow uses: hand-wide (palm 0..5, thumb
+        // 6..7), the own chain's 4, and their coupling (chain rows, hand
+        // columns; the upper-right block is not used).
+        Eigen::Matrix<double, 2, 8> jg;
+        jg.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
+        jg.middleCols<3>(3) = jq;
         int finger = -1, k_in_chain = 0;
         if (j >= kThumbMcp) {
           finger = j <= kThumbTip ? kThumb : (j - 1) / 4;
           k_in_chain = j - BaseJoint(finger);
         }
         if (finger == kThumb) {
-          jr.col(6) = jq * dq_tau[j];
-          jr.col(7) = jq * dq_spread[j];
-          cols[nc++] = 6;
-          cols[nc++] = 7;
+          jg.col(6) = jq * dq_tau[j];
+          jg.col(7) = jq * dq_spread[j];
+        } else {
+          jg.rightCols<2>().setZero();
         }
+        const double w = obs_.w[j];
+        h.topLeftCorner<8, 8>() += (w * jg.transpose()).lazyProduct(jg);
+        g.head<8>() += w * jg.transpose() * res;
         if (finger >= 0 && k_in_chain >= 1) {
           const Chain& c = chains[finger];
           const double* th = pose.theta[finger].data();
           const Eigen::Vector3d v = c.Direction(pose.gamma[finger]);
-          double phi[3], a_k = 0, acc = 0;
+          // dl[l]: d(bone l)/d(phi_l); the joint moves with the bones
+          // before it.
+          Eigen::Vector3d dl[3];
+          double a_k = 0, acc = 0;
           for (int l = 0; l < k_in_chain; ++l) {
             acc += th[l];
-            phi[l] = acc;
-            a_k += c.bones[l] * std::cos(acc);
+            const internal::SinCos sc = internal::FastSinCos(acc);
+            a_k += c.bones[l] * sc.cos;
+            dl[l] = c.bones[l] * (-sc.sin * v + sc.cos * c.normal);
           }
-          jr.col(nc) = jq * (c.normal.cross(v) * a_k);
-          cols[nc++] = offset(finger);
-          for (int m = 0; m < k_in_chain; ++m) {
-            Eigen::Vector3d col = Eigen::Vector3d::Zero();
-            for (int l = m; l < k_in_chain; ++l) {
-              col += c.bones[l] * (-std::sin(phi[l]) * v + std::cos(phi[l]) * c.normal);
-            }
-            jr.col(nc) = jq * col;
-            cols[nc++] = offset(finger) + 1 + m;
+          Eigen::Matrix<double, 2, 4> jb = Eigen::Matrix<double, 2, 4>::Zero();
+          jb.col(0) = jq * (c.normal.cross(v) * a_k);
+          Eigen::Vector3d col = Eigen::Vector3d::Zero();
+          for (int m = k_in_chain - 1; m >= 0; --m) {
+            col += dl[m];
+            jb.col(1 + m) = jq * col;
           }
-        }
-        const double w = obs_.w[j];
-        for (int a = 0; a < nc; ++a) {
-          g(cols[a]) += w * jr.col(a).dot(res);
-          h(cols[a], cols[a]) += w * jr.col(a).squaredNorm();
-          for (int b = a + 1; b < nc; ++b) {
-            const double v = w * jr.col(a).dot(jr.col(b));
-            h(cols[a], cols[b]) += v;
-            h(cols[b], cols[a]) += v;
-          }
+          const int o = offset(finger);
+          const Eigen::Matrix<double, 4, 2> wjb_t = w * jb.transpose();
+          h.block<4, 4>(o, o) += wjb_t.lazyProduct(jb);
+          h.block<4, 8>(o, 0) += wjb_t.lazyProduct(jg);
+          g.segment<4>(o) += wjb_t * res;
         }
       }
       // Priors (diagonal).
@@ -757,9 +827,10 @@ class FrameSolver {
           g.head<3>() += jt.transpose() * TiltResidual(pose.hand_rotation, pose.wrist);
         }
       }
+      h(11, 11) = 1;  // the thumb's unused slot
+      if (options_.hold_bounds) FreezeAtBounds(pose, &h, &g);
       bool accepted = false;
       double max_step = 0;
-      h(11, 11) = 1;  // the thumb's unused slot
       for (int tries = 0; tries < 3 && !accepted; ++tries) {
         const Eigen::Matrix<double, kN, 1> step = SolveBlockArrow(h, g, mu);
         if (!step.allFinite()) break;
@@ -777,11 +848,13 @@ class FrameSolver {
           mu *= 10;
           continue;
         }
-        const double c2 = TotalCost(cand, nullptr, nullptr);
+        Joints3 q2;
+        const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         if (c2 <= cost) {
           max_step = step.cwiseAbs().maxCoeff();
           if (cost - c2 <= options_.refine_tolerance * cost) max_step = 0;  // converged
           pose = cand;
+          q = q2;
           cost = c2;
           mu = std::max(1e-7, mu * 0.3);
           accepted = true;
@@ -874,7 +947,7 @@ class FrameSolver {
   }
 
   const HandProfile& profile_;
-  const PalmShape palm_;
+  const PalmShape& palm_;
   const HandTables& tables_;
   const LiftOptions& options_;
   const Projector& proj_;
@@ -943,16 +1016,16 @@ absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const Came
     obs.w[j] = std::max(1e-3, static_cast<double>(conf));
   }
   const Projector proj{camera.fx, camera.fy, camera.cx, camera.cy};
-  FrameSolver solver(*profile_, *tables_, options_, proj, obs, warm_start);
+  FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, warm_start);
   HandSolution sol = solver.Solve();
   if (!std::isfinite(sol.cost)) {
     return absl::InternalError("lift: no palm pose could be found for these keypoints");
   }
   LiftResult r;
   r.pose = sol.pose;
-  r.joints = ForwardKinematics(*profile_, sol.pose);
+  r.joints = ForwardKinematics(*profile_, palm_, sol.pose);
   r.hand_rotation = sol.pose.hand_rotation;
-  r.relative_rotation = RelativeRotation(*profile_, sol.pose);
+  r.relative_rotation = RelativeRotation(*profile_, palm_, sol.pose);
   r.wrist = sol.pose.wrist;
   r.iterations = sol.iterations;
   r.residual_px = std::sqrt(sol.reproj / std::max(1, sol.used));

@@ -62,9 +62,11 @@ class FingerTable {
 
  private:
   FingerTable() = default;
+  size_t CellIndex(double a, double b) const;
   int num_bones_ = 3;
   int n_ = 0;
   double length_ = 1;
+  double inv_cell_ = 1;  // n_ / (2 length_)
   std::array<double, 3> bones_{};
   // Per cell: angles quantised to uint16 over [theta_min, theta_max], and
   // the stored pose's tip quantised to int16 over [-length, length].

@@ -81,11 +81,17 @@ Eigen::Vector3d ThumbDirectionInHand(const HandProfile& profile, double tau,
 void ThumbAnglesFromDirection(const HandProfile& profile,
                               const Eigen::Vector3d& dir_in_hand, double* tau,
                               double* spread);
+// The same with the profile's PalmShape precomputed.
+void ThumbAnglesFromDirection(const PalmShape& palm,
+                              const Eigen::Vector3d& dir_in_hand, double* tau,
+                              double* spread);
 
 // R_rel of eq. (3) for a pose: the rotation taking the rest thumb direction
 // (thumb_rest_tau/spread) to the pose's, composed about u_I and v_P.
 Eigen::Matrix3d RelativeRotation(const HandProfile& profile,
                                  const HandPose& pose);
+Eigen::Matrix3d RelativeRotation(const HandProfile& profile,
+                                 const PalmShape& palm, const HandPose& pose);
 
 // The rest (gamma = 0) in-plane direction and bending normal of finger f, in
 // the hand frame, given the thumb direction for f == kThumb.

@@ -70,6 +70,15 @@ struct LiftOptions {
   // (A chain seen only at its tip is left to the joint refinement: the tip
   // search already fits its one point.)
   int chain_iterations = 2;
+  // The joint refinement holds an angle at its limit for a step when the
+  // gradient pushes it outward (an active set), so the step it takes is the
+  // one its quadratic model predicts; without it the step is clamped
+  // afterwards, and is often rejected. On synthetic hands with noise it is
+  // the more accurate (11 keypoints at 2 px: unaligned AUC 0.769 -> 0.809)
+  // and takes 14% fewer instructions. The calibrator turns it off: on STB
+  // its estimate from 2D is better without (aligned AUC 0.949 against
+  // 0.938).
+  bool hold_bounds = true;
   bool use_all_joints = true;        // use PIP/DIP/CMC when present
   // Weight of the "least bent" prior (the paper's l1 choice) against the
   // reprojection error, for what the keypoints leave undetermined (a tip's
@@ -131,8 +140,12 @@ class Lifter {
  private:
   Lifter(std::shared_ptr<const HandProfile> profile,
          std::shared_ptr<const HandTables> tables, const LiftOptions& options)
-      : profile_(std::move(profile)), tables_(std::move(tables)), options_(options) {}
+      : profile_(std::move(profile)),
+        palm_(PalmShape::FromProfile(*profile_)),
+        tables_(std::move(tables)),
+        options_(options) {}
   std::shared_ptr<const HandProfile> profile_;
+  PalmShape palm_;  // the profile's, derived once
   std::shared_ptr<const HandTables> tables_;
   LiftOptions options_;
 };
