@@ -1,8 +1,11 @@
-// SmallCholesky (core/src/lift_internal.h) against Eigen's LLT.
+// SmallCholesky (core/src/lift_internal.h): solutions against the matrices
+// they solve, and refusal of matrices that are not positive definite. Plain
+// loops for the reference, so the test stays cheap to compile.
+#include <cmath>
+#include <limits>
 #include <random>
 
 #include <gtest/gtest.h>
-#include <Eigen/Cholesky>
 
 #include "../../core/src/lift_internal.h"
 
@@ -10,40 +13,64 @@ namespace handlift::internal {
 namespace {
 
 template <int N>
-Eigen::Matrix<double, N, N> RandomSpd(std::mt19937& rng, double conditioning) {
-  std::normal_distribution<double> n(0, 1);
-  Eigen::Matrix<double, N, N> a;
-  for (int i = 0; i < N; ++i)
-    for (int j = 0; j < N; ++j) a(i, j) = n(rng);
-  Eigen::Matrix<double, N, N> m = a * a.transpose();
-  m.diagonal().array() += conditioning;
-  return m;
-}
-
-template <int N>
-void CheckAgainstEigen() {
+void CheckSolves() {
   std::mt19937 rng(N);
+  std::normal_distribution<double> normal(0, 1);
   for (int trial = 0; trial < 200; ++trial) {
-    const Eigen::Matrix<double, N, N> m = RandomSpd<N>(rng, trial % 2 ? 1e-6 : 1.0);
-    Eigen::Matrix<double, N, 1> b = Eigen::Matrix<double, N, 1>::Random();
+    // A A^T + c I: positive definite, condition up to ~1e7 for c = 1e-6.
+    double a[N][N], m[N][N];
+    for (auto& row : a)
+      for (double& v : row) v = normal(rng);
+    const double c = trial % 2 ? 1e-6 : 1.0;
+    for (int i = 0; i < N; ++i)
+      for (int j = 0; j < N; ++j) {
+        double s = i == j ? c : 0.0;
+        for (int k = 0; k < N; ++k) s += a[i][k] * a[j][k];
+        m[i][j] = s;
+      }
+    Eigen::Matrix<double, N, N> mat;
+    Eigen::Matrix<double, N, 1> b;
+    for (int i = 0; i < N; ++i) {
+      b(i) = normal(rng);
+      for (int j = 0; j < N; ++j) mat(i, j) = m[i][j];
+    }
     SmallCholesky<N> chol;
-    ASSERT_TRUE(chol.Factor(m));
+    ASSERT_TRUE(chol.Factor(mat)) << "N=" << N << " trial " << trial;
     const Eigen::Matrix<double, N, 1> x = chol.Solve(b);
-    const Eigen::Matrix<double, N, 1> ref = m.llt().solve(b);
-    EXPECT_LE((x - ref).norm(), 1e-8 * (1 + ref.norm())) << "N=" << N << " trial " << trial;
-    EXPECT_LE((m * x - b).norm(), 1e-9 * (1 + m.norm() * x.norm()));
+    double residual = 0, scale = 1;
+    for (int i = 0; i < N; ++i) {
+      double r = -b(i);
+      for (int j = 0; j < N; ++j) {
+        r += m[i][j] * x(j);
+        scale += std::abs(m[i][j] * x(j));
+      }
+      residual = std::max(residual, std::abs(r));
+    }
+    EXPECT_LE(residual, 1e-12 * scale) << "N=" << N << " trial " << trial;
+    // L L^T reproduces the matrix (lower triangle of l only).
+    for (int i = 0; i < N; ++i)
+      for (int j = 0; j <= i; ++j) {
+        double s = 0;
+        for (int k = 0; k <= j; ++k) s += chol.l(i, k) * chol.l(j, k);
+        EXPECT_NEAR(s, m[i][j], 1e-12 * (1 + std::abs(m[i][j])));
+      }
     // L^-1 on a block of columns, as the Schur complement uses it.
-    Eigen::Matrix<double, N, 3> cols = Eigen::Matrix<double, N, 3>::Random();
-    Eigen::Matrix<double, N, 3> y = cols;
-    chol.template SolveLower<3>(&y);
-    const Eigen::Matrix<double, N, N> l = chol.l.template triangularView<Eigen::Lower>();
-    EXPECT_LE((l * y - cols).norm(), 1e-9 * (1 + cols.norm()));
+    Eigen::Matrix<double, N, 2> cols, y;
+    for (int i = 0; i < N; ++i) cols(i, 0) = normal(rng), cols(i, 1) = normal(rng);
+    y = cols;
+    chol.template SolveLower<2>(&y);
+    for (int col = 0; col < 2; ++col)
+      for (int i = 0; i < N; ++i) {
+        double s = 0;
+        for (int k = 0; k <= i; ++k) s += chol.l(i, k) * y(k, col);
+        EXPECT_NEAR(s, cols(i, col), 1e-9 * (1 + std::abs(cols(i, col))));
+      }
   }
 }
 
-TEST(SmallCholeskyTest, MatchesEigenLltOn4x4) { CheckAgainstEigen<4>(); }
-TEST(SmallCholeskyTest, MatchesEigenLltOn6x6) { CheckAgainstEigen<6>(); }
-TEST(SmallCholeskyTest, MatchesEigenLltOn8x8) { CheckAgainstEigen<8>(); }
+TEST(SmallCholeskyTest, Solves4x4) { CheckSolves<4>(); }
+TEST(SmallCholeskyTest, Solves6x6) { CheckSolves<6>(); }
+TEST(SmallCholeskyTest, Solves8x8) { CheckSolves<8>(); }
 
 TEST(SmallCholeskyTest, RefusesMatricesThatAreNotPositiveDefinite) {
   SmallCholesky<4> chol;
