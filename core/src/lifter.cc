@@ -169,6 +169,13 @@ class FrameSolver {
     Eigen::Vector3d o[2];
     const int n = WeakPerspectiveInit(r, o);
     for (int i = 0; i < n; ++i) {
+      // In a sequence, the previous frame's palm, refined, is usually where
+      // one of the two scaled-orthographic starts would converge too (the
+      // duplicate is dropped by add()); that start is not refined again.
+      if (previous_ != nullptr && !candidates.empty() &&
+          internal::RotationDistance(candidates[0].rotation, r[i]) < kSameBasinRad) {
+        continue;
+      }
       add(RefinePalm(r[i], o[i], options_.max_iterations, first_tolerance));
     }
     // The palm's residual tells the noise level (its 2n - 6 degrees of
@@ -231,6 +238,7 @@ class FrameSolver {
  private:
   static constexpr double kTemporalPxPerRad = 5.0;
   static constexpr double kFirstPassTolerancePx = 0.05;
+  static constexpr double kSameBasinRad = 0.25;
   // Noise estimates are kept within these (pixels): the floor keeps the
   // priors as tie-breakers where the data say nothing at all.
   static constexpr double kMinNoisePx = 0.1;
