@@ -658,6 +658,10 @@ TEST_F(ServiceTest, ChaosManySessionsKeepTheirBooks) {
         std::unique_ptr<StreamClient> next;
         const unsigned action = rng() % 3;
         if (action == 0) {
+          // Cancelled once attached: a cancelled stream the server had not
+          // yet attached would attach after its successor and supersede it
+          // (the same client-side race as the take-over below).
+          stream->WaitForCount(1, absl::Seconds(5));
           stream->Cancel();
         } else if (action == 1) {
           stream->WritesDone();
