@@ -14,7 +14,6 @@
 #include <limits>
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <Eigen/SVD>
 
@@ -667,8 +666,9 @@ class FrameSolver {
       const Eigen::Matrix<double, kJointParams, 1>& g, double mu) {
     constexpr int kG = 8;
     Eigen::Matrix<double, kJointParams, 1> x;
+    auto damp = [mu](auto* m) { m->diagonal() += mu * (m->diagonal().array() + 1e-12).matrix(); };
     Eigen::Matrix<double, kG, kG> schur = h.topLeftCorner<kG, kG>();
-    schur.diagonal() += mu * (schur.diagonal().array() + 1e-12).matrix();
+    damp(&schur);
     Eigen::Matrix<double, kG, 1> rhs = g.head<kG>();
     internal::SmallCholesky<4> chol[kNumFingers];
     Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
@@ -676,7 +676,7 @@ class FrameSolver {
     for (int f = 0; f < kNumFingers; ++f) {
       const int o = kG + 4 * f;
       Eigen::Matrix4d hbb = h.block<4, 4>(o, o);
-      hbb.diagonal() += mu * (hbb.diagonal().array() + 1e-12).matrix();
+      damp(&hbb);
       if (!chol[f].Factor(hbb)) {
         x.setConstant(std::numeric_limits<double>::quiet_NaN());
         return x;
