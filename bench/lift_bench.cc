@@ -1,6 +1,9 @@
 // One frame's lift, single thread: cold (no previous frame) and warm
 // (sequence mode, warm-started from the previous frame), 11 and 21 joints.
 // Frames come from a synthetic egocentric sequence with its true profile.
+// BM_LiftWarmManyUsers is a server's situation: 200 users, each with its
+// own profile and so its own tables, lifted in turn, so the tables are
+// mostly not in the cache.
 //
 //   build/bench/lift_bench --benchmark_min_time=2
 #include <benchmark/benchmark.h>
@@ -91,6 +94,63 @@ void BM_LiftWarm(benchmark::State& state) {
   state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_LiftWarm)->Arg(11)->Arg(21);
+
+struct UserStream {
+  CameraIntrinsics camera;
+  std::vector<Keypoints2D> frames;
+  std::unique_ptr<SequenceLifter> lifter;
+};
+
+void BM_LiftWarmManyUsers(benchmark::State& state) {
+  const bool all_joints = state.range(0) == 21;
+  constexpr int kUsers = 200;
+  std::vector<UserStream> users;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0, 2.0);
+  for (int u = 0; u < kUsers; ++u) {
+    SynthOptions o;
+    o.seed = 1000 + u;
+    o.frames = 60;
+    auto seq = MakeSequence(o);
+    if (!seq.ok()) {
+      state.SkipWithError("synth");
+      return;
+    }
+    auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile));
+    if (!lifter.ok()) {
+      state.SkipWithError("lifter");
+      return;
+    }
+    UserStream us;
+    us.camera = seq->camera;
+    for (const Joints3& j : seq->joints) {
+      Keypoints2D k;
+      for (int i = 0; i < kNumJoints; ++i) {
+        if (!all_joints && ((RequiredJointsMask() >> i) & 1u) == 0) continue;
+        k.Set(i, us.camera.Project(j[i]) + Eigen::Vector2d(noise(rng), noise(rng)));
+      }
+      us.frames.push_back(k);
+    }
+    us.lifter = std::make_unique<SequenceLifter>(*lifter);
+    users.push_back(std::move(us));
+  }
+  size_t frame = 0;
+  int user = 0;
+  for (auto _ : state) {
+    UserStream& us = users[user];
+    auto r = us.lifter->Lift(us.frames[frame], us.camera);
+    benchmark::DoNotOptimize(r);
+    if (++user == kUsers) {
+      user = 0;
+      if (++frame == users[0].frames.size()) {
+        frame = 0;
+        for (UserStream& s : users) s.lifter->Reset();
+      }
+    }
+  }
+  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_LiftWarmManyUsers)->Arg(11)->Arg(21);
 
 void BM_BuildTables(benchmark::State& state) {
   const Fixture& f = GetFixture();

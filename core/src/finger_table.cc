@@ -168,6 +168,10 @@ void FingerTable::LookupWithTip(double a, double b, double* theta, double* tip_a
   *tip_b = cell.tip[1] * (length_ / 32767.0);
 }
 
+void FingerTable::Prefetch(double a, double b) const {
+  __builtin_prefetch(&cells_[CellIndex(a, b)]);
+}
+
 double FingerTable::reachable_fraction() const {
   size_t r = 0;
   for (uint8_t v : reached_) r += v;

@@ -504,7 +504,13 @@ class FrameSolver {
     const double inv_length = 1.0 / c.length;
     const internal::SinCos lo_dir = internal::FastSinCos(c.gamma_min);
     const internal::SinCos hi_dir = internal::FastSinCos(c.gamma_max);
-    double best = std::numeric_limits<double>::infinity();
+    // First every sample's plane point, its table cell announced to the
+    // cache (a server's tables, one set per user, are mostly not in it),
+    // then the lookups and scores.
+    struct Sample {
+      double gamma, cx, sy, a, b;
+    };
+    Sample samples[kSamples];
     for (int i = 0; i < count; ++i) {
       const Eigen::Vector3d q = (lo + i * step) * d;
       const Eigen::Vector3d e = q - c.base;
@@ -534,21 +540,27 @@ class FrameSolver {
       } else {
         g = std::atan2(sy, cx);
       }
+      samples[i] = {g, cx, sy, a * inv_length, b * inv_length};
+      c.table->Prefetch(samples[i].a, samples[i].b);
+    }
+    double best = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < count; ++i) {
+      const Sample& sm = samples[i];
       double th[3], ta, tb;
       double cost;
-      const Eigen::Vector3d v = cx * c.rest + sy * side;
+      const Eigen::Vector3d v = sm.cx * c.rest + sm.sy * side;
       if (tip_only) {
-        c.table->LookupWithTip(a * inv_length, b * inv_length, th, &ta, &tb);
+        c.table->LookupWithTip(sm.a, sm.b, th, &ta, &tb);
         const Eigen::Vector3d tip3 = c.base + c.length * (ta * v + tb * c.normal);
         cost = obs_.w[tip] * proj_.Residual(tip3, obs_.px[tip]).squaredNorm();
       } else {
-        c.Lookup(a, b, th);
+        c.table->Lookup(sm.a, sm.b, th);
         cost = internal::ChainReprojAlong(c, model_, v, th, nullptr);
       }
-      cost += internal::ChainPrior(c, prior_w_, g, th, center);
+      cost += internal::ChainPrior(c, prior_w_, sm.gamma, th, center);
       if (cost < best) {
         best = cost;
-        *gamma = g;
+        *gamma = sm.gamma;
         for (int k = 0; k < c.num_bones; ++k) theta[k] = th[k];
       }
     }

@@ -51,6 +51,11 @@ class FingerTable {
   // (in the bone-length unit), so callers scoring many candidate tips need
   // no trigonometry.
   void LookupWithTip(double a, double b, double* theta, double* tip_a, double* tip_b) const;
+  // Starts loading the cell of (a, b) into the cache and returns at once. A
+  // server holds a table per user, too many to stay cached, so a caller
+  // about to look up several points announces them all first and their
+  // memory latencies overlap instead of adding up.
+  void Prefetch(double a, double b) const;
 
   int num_bones() const { return num_bones_; }
   int cells_per_side() const { return n_; }
