@@ -201,16 +201,38 @@ class FrameSolver {
       }
     }
 
+    // A candidate's total is its palm's cost plus non-negative chain costs,
+    // so the palm alone bounds it from below: taken best bound first, a
+    // candidate whose bound does not beat the best total cannot win, and
+    // its chains are solved only if the flip test needs its cost (exact).
+    struct Bounded {
+      const PalmSolution* palm;
+      double temporal;
+      double bound;
+    };
+    std::vector<Bounded> order;
+    order.reserve(candidates.size());
+    for (const PalmSolution& palm : candidates) {
+      double temporal = 0;
+      if (previous_ != nullptr) {
+        const double d = internal::RotationDistance(previous_->hand_rotation, palm.rotation);
+        temporal = kTemporalPxPerRad * kTemporalPxPerRad * d * d;
+      }
+      order.push_back({&palm, temporal, palm.cost + temporal});
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [](const Bounded& a, const Bounded& b) { return a.bound < b.bound; });
     HandSolution best;
     double best_total = std::numeric_limits<double>::infinity();
     double runner_up_reproj = std::numeric_limits<double>::infinity();
-    for (const PalmSolution& palm : candidates) {
-      HandSolution s = SolveRest(palm);
-      double total = s.cost;
-      if (previous_ != nullptr) {
-        const double d = internal::RotationDistance(previous_->hand_rotation, palm.rotation);
-        total += kTemporalPxPerRad * kTemporalPxPerRad * d * d;
+    std::vector<const PalmSolution*> unsolved;
+    for (const Bounded& cand : order) {
+      if (cand.bound >= best_total) {
+        unsolved.push_back(cand.palm);
+        continue;
       }
+      HandSolution s = SolveRest(*cand.palm);
+      const double total = s.cost + cand.temporal;
       if (total < best_total) {
         runner_up_reproj = std::min(runner_up_reproj, best.cost);
         best_total = total;
@@ -223,8 +245,13 @@ class FrameSolver {
     // differ by whole mirror flips, which the decomposed costs already tell
     // apart, and the joint step is the expensive one.
     if (std::isfinite(best.cost)) RefineJointly(&best);
-    if (std::isfinite(runner_up_reproj) &&
-        runner_up_reproj < options_.flip_ratio * best.cost + best.used * 0.25) {
+    const double flip_below = options_.flip_ratio * best.cost + best.used * 0.25;
+    for (const PalmSolution* palm : unsolved) {
+      if (runner_up_reproj >= flip_below && palm->cost < flip_below) {
+        runner_up_reproj = std::min(runner_up_reproj, SolveRest(*palm).cost);
+      }
+    }
+    if (std::isfinite(runner_up_reproj) && runner_up_reproj < flip_below) {
       best.flags |= kPalmFlipAmbiguous;
     }
     AddPalmFlags(best);
@@ -242,7 +269,12 @@ class FrameSolver {
   // priors as tie-breakers where the data say nothing at all.
   static constexpr double kMinNoisePx = 0.1;
   static constexpr double kMaxNoisePx = 10.0;
+  // The joint refinement's parameters: omega(3) t(3) tau spread, then
+  // (gamma, theta_1..3) per finger from ChainParams(f); the thumb's fourth
+  // slot is unused, so every chain block is 4 x 4.
   static constexpr int kJointParams = 28;
+  static constexpr int kHandParams = 8;
+  static constexpr int ChainParams(int f) { return kHandParams + 4 * f; }
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
 
   // Scaled-orthographic pose of the planar palm: the two mirror solutions
@@ -660,7 +692,7 @@ class FrameSolver {
     freeze_if(6, pose.thumb_tau, l.tau_min, l.tau_max);
     freeze_if(7, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
     for (int f = 0; f < kNumFingers; ++f) {
-      const int o = 8 + 4 * f;
+      const int o = ChainParams(f);
       freeze_if(o, pose.gamma[f], l.gamma_min, l.gamma_max);
       for (int k = 0; k < NumBones(f); ++k) {
         freeze_if(o + 1 + k, pose.theta[f][k], l.theta_min[f][k], l.theta_max[f][k]);
@@ -676,7 +708,7 @@ class FrameSolver {
   static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(
       const Eigen::Matrix<double, kJointParams, kJointParams>& h,
       const Eigen::Matrix<double, kJointParams, 1>& g, double mu) {
-    constexpr int kG = 8;
+    constexpr int kG = kHandParams;
     Eigen::Matrix<double, kJointParams, 1> x;
     auto damp = [mu](auto* m) { m->diagonal() += mu * (m->diagonal().array() + 1e-12).matrix(); };
     Eigen::Matrix<double, kG, kG> schur = h.topLeftCorner<kG, kG>();
@@ -686,7 +718,7 @@ class FrameSolver {
     Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
     Eigen::Vector4d y[kNumFingers];                  // L^-1 g_b
     for (int f = 0; f < kNumFingers; ++f) {
-      const int o = kG + 4 * f;
+      const int o = ChainParams(f);
       Eigen::Matrix4d hbb = h.block<4, 4>(o, o);
       damp(&hbb);
       if (!chol[f].Factor(hbb)) {
@@ -711,7 +743,7 @@ class FrameSolver {
       // H_bb x_b = -(g_b + H_bG x_G)  =>  x_b = -L^-T (y + X x_G).
       Eigen::Vector4d t = y[f] + x_bg[f].lazyProduct(x_g);
       chol[f].SolveUpper(&t);
-      x.segment<4>(kG + 4 * f) = -t;
+      x.segment<4>(ChainParams(f)) = -t;
     }
     return x;
   }
@@ -736,10 +768,7 @@ class FrameSolver {
   // decomposed solution; bounds by an active set (LiftOptions::hold_bounds)
   // and projection.
   void RefineJointly(HandSolution* sol) const {
-    // omega(3) t(3) tau spread, then (gamma, theta_1..3) per finger; the
-    // thumb's fourth slot is unused, so every chain block is 4 x 4.
     constexpr int kN = kJointParams;
-    auto offset = [](int f) { return 8 + 4 * f; };
     HandPose pose = sol->pose;
     Joints3 q;  // the joints of `pose`
     double cost = TotalCost(pose, nullptr, nullptr, &q);
@@ -764,10 +793,29 @@ class FrameSolver {
       }
       const Eigen::Vector3d thumb_dir =
           ThumbDirection(palm_, pose.thumb_tau, pose.thumb_spread);
-      Chain chains[kNumFingers];
+      // Per chain, what its joints' derivatives share: d(joint)/d(gamma)
+      // is the plane's turn direction times the joint's in-plane reach
+      // a_k, and dl[l] = d(bone l)/d(phi_l) moves every joint after it.
+      struct ChainDerivatives {
+        Eigen::Vector3d turn;  // normal x v
+        double reach[3];       // a_k
+        Eigen::Vector3d dl[3];
+      };
+      ChainDerivatives chain_d[kNumFingers];
       for (int f = 0; f < kNumFingers; ++f) {
-        chains[f] = internal::MakeChain(profile_, palm_, tables_, f, pose.hand_rotation, pose.wrist,
-                                        thumb_dir);
+        const Chain c = internal::MakeChain(profile_, palm_, tables_, f, pose.hand_rotation,
+                                            pose.wrist, thumb_dir);
+        const Eigen::Vector3d v = c.Direction(pose.gamma[f]);
+        ChainDerivatives& d = chain_d[f];
+        d.turn = c.normal.cross(v);
+        double acc = 0, reach = 0;
+        for (int l = 0; l < c.num_bones; ++l) {
+          acc += pose.theta[f][l];
+          const internal::SinCos sc = internal::FastSinCos(acc);
+          reach += c.bones[l] * sc.cos;
+          d.reach[l] = reach;
+          d.dl[l] = c.bones[l] * (-sc.sin * v + sc.cos * c.normal);
+        }
       }
       for (int j = 0; j < kNumJoints; ++j) {
         if (!JointInFit(j)) continue;
@@ -777,7 +825,7 @@ class FrameSolver {
         // structure SolveBlockArrow uses: hand-wide (palm 0..5, thumb
         // 6..7), the own chain's 4, and their coupling (chain rows, hand
         // columns; the upper-right block is not used).
-        Eigen::Matrix<double, 2, 8> jg;
+        Eigen::Matrix<double, 2, kHandParams> jg;
         jg.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
         jg.middleCols<3>(3) = jq;
         int finger = -1, k_in_chain = 0;
@@ -792,33 +840,21 @@ class FrameSolver {
           jg.rightCols<2>().setZero();
         }
         const double w = obs_.w[j];
-        h.topLeftCorner<8, 8>() += (w * jg.transpose()).lazyProduct(jg);
-        g.head<8>() += w * jg.transpose() * res;
+        h.topLeftCorner<kHandParams, kHandParams>() += (w * jg.transpose()).lazyProduct(jg);
+        g.head<kHandParams>() += w * jg.transpose() * res;
         if (finger >= 0 && k_in_chain >= 1) {
-          const Chain& c = chains[finger];
-          const double* th = pose.theta[finger].data();
-          const Eigen::Vector3d v = c.Direction(pose.gamma[finger]);
-          // dl[l]: d(bone l)/d(phi_l); the joint moves with the bones
-          // before it.
-          Eigen::Vector3d dl[3];
-          double a_k = 0, acc = 0;
-          for (int l = 0; l < k_in_chain; ++l) {
-            acc += th[l];
-            const internal::SinCos sc = internal::FastSinCos(acc);
-            a_k += c.bones[l] * sc.cos;
-            dl[l] = c.bones[l] * (-sc.sin * v + sc.cos * c.normal);
-          }
+          const ChainDerivatives& d = chain_d[finger];
           Eigen::Matrix<double, 2, 4> jb = Eigen::Matrix<double, 2, 4>::Zero();
-          jb.col(0) = jq * (c.normal.cross(v) * a_k);
+          jb.col(0) = jq * (d.turn * d.reach[k_in_chain - 1]);
           Eigen::Vector3d col = Eigen::Vector3d::Zero();
           for (int m = k_in_chain - 1; m >= 0; --m) {
-            col += dl[m];
+            col += d.dl[m];
             jb.col(1 + m) = jq * col;
           }
-          const int o = offset(finger);
+          const int o = ChainParams(finger);
           const Eigen::Matrix<double, 4, 2> wjb_t = w * jb.transpose();
           h.block<4, 4>(o, o) += wjb_t.lazyProduct(jb);
-          h.block<4, 8>(o, 0) += wjb_t.lazyProduct(jg);
+          h.block<4, kHandParams>(o, 0) += wjb_t.lazyProduct(jg);
           g.segment<4>(o) += wjb_t * res;
         }
       }
@@ -833,7 +869,7 @@ class FrameSolver {
         for (int f = 0; f < kNumFingers; ++f) {
           double center[4];
           PriorCenter(f, center);
-          const int o = offset(f);
+          const int o = ChainParams(f);
           h(o, o) += prior_w_;
           g(o) += prior_w_ * (pose.gamma[f] - center[0]);
           for (int k = 0; k < NumBones(f); ++k) {
@@ -847,7 +883,7 @@ class FrameSolver {
           g.head<3>() += jt.transpose() * TiltResidual(pose.hand_rotation, pose.wrist);
         }
       }
-      h(11, 11) = 1;  // the thumb's unused slot
+      h(ChainParams(kThumb) + 3, ChainParams(kThumb) + 3) = 1;  // the thumb's unused slot
       if (options_.hold_bounds) FreezeAtBounds(pose, &h, &g);
       bool accepted = false;
       double max_step = 0;
@@ -860,8 +896,8 @@ class FrameSolver {
         cand.thumb_tau += step(6);
         cand.thumb_spread += step(7);
         for (int f = 0; f < kNumFingers; ++f) {
-          cand.gamma[f] += step(offset(f));
-          for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(offset(f) + 1 + k);
+          cand.gamma[f] += step(ChainParams(f));
+          for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(ChainParams(f) + 1 + k);
         }
         ClampToLimits(profile_, &cand);
         if (cand.wrist.z() <= kMinDepth) {
