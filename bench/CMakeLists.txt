@@ -28,7 +28,8 @@ if(HANDLIFT_BUILD_SERVICE)
     PRIVATE nlohmann_json::nlohmann_json absl::strings absl::str_format absl::synchronization
             absl::time handlift_warnings)
   add_executable(handlift-loadgen loadgen/main.cc)
-  target_link_libraries(handlift-loadgen PRIVATE handlift_loadgen_lib absl::strings handlift_warnings)
+  target_link_libraries(handlift-loadgen PRIVATE handlift_loadgen_lib absl::strings absl::synchronization
+                      handlift_warnings)
   install(TARGETS handlift-loadgen RUNTIME DESTINATION bin)
 endif()
 

@@ -25,5 +25,5 @@ target_link_libraries(handlift_server_lib
   PRIVATE SQLite::SQLite3 handlift_warnings)
 
 add_executable(handlift-server main.cc)
-target_link_libraries(handlift-server PRIVATE handlift_server_lib handlift_warnings)
+target_link_libraries(handlift-server PRIVATE handlift_server_lib absl::synchronization handlift_warnings)
 install(TARGETS handlift-server RUNTIME DESTINATION bin)

@@ -21,7 +21,8 @@ struct Flag {
   void* target;
 };
 
-std::vector<Flag> Flags(ServerOptions* o) {
+std::vector<Flag> Flags(ParsedConfig* c) {
+  ServerOptions* o = &c->options;
   return {
       {"listen", Kind::kString, "gRPC address host:port (port 0 = any)", &o->listen},
       {"metrics-listen", Kind::kString, "Prometheus /metrics address; '' = off",
@@ -48,6 +49,10 @@ std::vector<Flag> Flags(ServerOptions* o) {
       {"log-level", Kind::kLogLevel, "debug | info | warn | error | off", &o->log_level},
       {"test-lift-delay", Kind::kDuration, "TESTS ONLY: sleep this long before every lift",
        &o->test_lift_delay},
+      {"mutex-deadlock-detection", Kind::kBool,
+       "check every mutex acquisition (abseil's and gRPC's) for lock-order cycles; a debugging "
+       "aid that takes a global lock per acquisition",
+       &c->mutex_deadlock_detection},
   };
 }
 
@@ -95,7 +100,7 @@ std::string EnvName(const char* flag) {
 }  // namespace
 
 std::string UsageText() {
-  ServerOptions defaults;
+  ParsedConfig defaults;
   std::string out =
       "Usage: handlift-server [--flag=value | --flag value]...\n"
       "Serves handlift.v1.HandLift (2D hand keypoints -> 3D poses) over gRPC.\n"
@@ -110,7 +115,7 @@ std::string UsageText() {
 absl::StatusOr<ParsedConfig> ParseConfig(const std::vector<std::string>& args,
                                          const std::function<const char*(const char*)>& getenv) {
   ParsedConfig config;
-  std::vector<Flag> flags = Flags(&config.options);
+  std::vector<Flag> flags = Flags(&config);
   for (const Flag& f : flags) {
     const std::string env = EnvName(f.name);
     if (const char* v = getenv(env.c_str()); v != nullptr) {

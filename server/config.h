@@ -15,6 +15,11 @@ namespace handlift::server {
 struct ParsedConfig {
   ServerOptions options;
   bool help = false;
+  // Process-wide, so not a ServerOptions (servers embedded in tests keep
+  // the library's default, which checks). Debian's abseil is built without
+  // NDEBUG, so detection is on unless turned off: it costs a global lock per
+  // acquisition of every absl::Mutex, gRPC's included.
+  bool mutex_deadlock_detection = false;
 };
 
 // `getenv` returns null for an unset variable. Errors name the flag (or the

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/synchronization/mutex.h"
 #include "server/config.h"
 #include "server/log.h"
 #include "server/server.h"
@@ -27,6 +28,9 @@ int main(int argc, char** argv) {
     std::fputs(UsageText().c_str(), stdout);
     return 0;
   }
+  absl::SetMutexDeadlockDetectionMode(config->mutex_deadlock_detection
+                                          ? absl::OnDeadlockCycle::kAbort
+                                          : absl::OnDeadlockCycle::kIgnore);
   // Block the signals in every thread (the pools and gRPC inherit the mask)
   // and take them synchronously below.
   sigset_t signals;

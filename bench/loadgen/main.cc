@@ -8,6 +8,7 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
 #include "loadgen/loadgen.h"
 
 namespace {
@@ -67,6 +68,10 @@ int main(int argc, char** argv) {
   using handlift::loadgen::HandMix;
   using handlift::loadgen::LoadgenOptions;
   using handlift::loadgen::Mode;
+  // The generator measures the server, so it spends as little as it can on
+  // itself: Debian's abseil checks every mutex acquisition (gRPC's too) for
+  // lock-order cycles under a global lock unless told not to.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   LoadgenOptions o;
   std::string json_path, baseline_path;
   bool fail_on_errors = false;

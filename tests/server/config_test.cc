@@ -25,6 +25,7 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(d->options.listen, "127.0.0.1:50051");
   EXPECT_EQ(d->options.calibration_frames, 120);
   EXPECT_FALSE(d->options.echo);
+  EXPECT_FALSE(d->mutex_deadlock_detection);
 
   auto c = Parse({"--listen=0.0.0.0:6000", "--store", "memory", "--idle-timeout=2m", "--echo",
                   "--max-sessions", "7", "--log-level=debug"},
@@ -40,6 +41,8 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(c->options.max_sessions, 7);
   EXPECT_EQ(c->options.log_level, LogLevel::kDebug);
   EXPECT_TRUE(Parse({"--help"})->help);
+  EXPECT_TRUE(Parse({"--mutex-deadlock-detection"})->mutex_deadlock_detection);
+  EXPECT_TRUE(Parse({}, {{"HANDLIFT_MUTEX_DEADLOCK_DETECTION", "1"}})->mutex_deadlock_detection);
   EXPECT_THAT(UsageText(), HasSubstr("HANDLIFT_METRICS_LISTEN"));
 }
 
