@@ -33,11 +33,14 @@ namespace {
 // (the default stops when the last percent of the cost is inside the noise,
 // for speed; with it the STB estimate settles elsewhere). They also clamp
 // angles at their limits rather than hold them (LiftOptions::hold_bounds):
-// measured on STB from 2D, aligned AUC 0.949 against 0.938.
+// measured on STB from 2D, aligned AUC 0.949 against 0.938. They keep the
+// per-chain refinement of every finger the calibrator was tuned and
+// measured with (LiftOptions::refine_finger_chains).
 LiftOptions CalibrationLiftOptions() {
   LiftOptions o;
   o.refine_tolerance = 0;
   o.hold_bounds = false;
+  o.refine_finger_chains = true;
   return o;
 }
 

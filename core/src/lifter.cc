@@ -609,10 +609,14 @@ class FrameSolver {
     // already fits its one point, and the joint refinement of the winning
     // palm candidate polishes every chain (refining here cost a fifth of an
     // 11-keypoint lift and changed the AUC on STB by less than 0.003). With
-    // middle joints observed, the table's pose is not their best fit, and
-    // the thumb's two sphere cuts are only told apart after refinement.
+    // middle joints observed the table's pose is not their best fit; the
+    // thumb's is refined, since its two MCP candidates are told apart by
+    // it, the other fingers' by default only jointly, which does better
+    // than refining them against a palm it then moves
+    // (LiftOptions::refine_finger_chains).
     SearchTipDepth(c, center, &s.gamma, s.theta.data());
-    if (options_.chain_iterations > 0 && !TipOnly(c)) {
+    if (options_.chain_iterations > 0 && !TipOnly(c) &&
+        (f == kThumb || options_.refine_finger_chains)) {
       internal::RefineChain(c, model_, prior_w_, center, &s.gamma, s.theta.data(),
                             options_.chain_iterations);
     }

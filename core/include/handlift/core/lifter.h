@@ -70,6 +70,13 @@ struct LiftOptions {
   // (A chain seen only at its tip is left to the joint refinement: the tip
   // search already fits its one point.)
   int chain_iterations = 2;
+  // Whether those steps are taken for the four fingers too, or only for the
+  // thumb, whose two MCP candidates are told apart by their refined chains.
+  // Off by default: the joint refinement does as well from the tip search's
+  // table pose, and better under noise (21 keypoints, `handlift eval` on
+  // STB at 3 px: AUC 0.9629 / 0.7094 against 0.9615 / 0.6954; synthetic
+  // hands at 5 px: 0.902 / 0.707 against 0.888 / 0.689), in fewer steps.
+  bool refine_finger_chains = false;
   // The joint refinement holds an angle at its limit for a step when the
   // gradient pushes it outward (an active set), so the step it takes is the
   // one its quadratic model predicts; without it the step is clamped
