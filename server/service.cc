@@ -6,6 +6,7 @@
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "server/convert.h"
@@ -16,6 +17,7 @@ namespace {
 
 constexpr char kSessionIdKey[] = "handlift-session-id";
 constexpr char kResumeTokenKey[] = "handlift-resume-token";
+constexpr char kStreamNumberKey[] = "handlift-stream-number";
 
 std::string RandomHex(int bytes) {
   // std::random_device reads the kernel's CSPRNG on Linux (getrandom).
@@ -75,7 +77,16 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
       std::string token = token_it == md.end()
                               ? std::string()
                               : std::string(token_it->second.data(), token_it->second.size());
-      if (absl::Status s = AttachTo(id, token); !s.ok()) {
+      uint64_t stream_number = 0;
+      if (auto number_it = md.find(kStreamNumberKey); number_it != md.end()) {
+        const absl::string_view v(number_it->second.data(), number_it->second.size());
+        if (!absl::SimpleAtoi(v, &stream_number)) {
+          EndStream(ToGrpcStatus(Invalid(
+              kStreamNumberKey, absl::StrCat("metadata must be an unsigned integer, got '", v, "'"))));
+          return;
+        }
+      }
+      if (absl::Status s = AttachTo(id, token, stream_number); !s.ok()) {
         EndStream(ToGrpcStatus(s));
         return;
       }
@@ -103,7 +114,14 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
       if (!session) {
-        absl::Status s = AttachTo(request_.attach().session_id(), request_.attach().resume_token());
+        // As at the start: a call the client has already given up on must
+        // not take the session from the newer stream it resumed on.
+        if (ctx_->IsCancelled()) {
+          EndStream(grpc::Status::CANCELLED);
+          return;
+        }
+        absl::Status s = AttachTo(request_.attach().session_id(), request_.attach().resume_token(),
+                                  request_.attach().stream_number());
         if (!s.ok()) {
           EndStream(ToGrpcStatus(s));
           return;
@@ -255,11 +273,11 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     ++outstanding_;
   }
 
-  absl::Status AttachTo(absl::string_view id, absl::string_view token) {
+  absl::Status AttachTo(absl::string_view id, absl::string_view token, uint64_t stream_number) {
     if (id.empty()) return Invalid("session_id", "required");
     auto session = service_->registry()->Find(id, token);
     if (!session.ok()) return session.status();
-    auto previous = (*session)->Attach(shared_from_this());
+    auto previous = (*session)->Attach(shared_from_this(), stream_number);
     if (!previous.ok()) return previous.status();
     if (*previous) {
       (*previous)->EndStream(grpc::Status(grpc::StatusCode::ABORTED,

@@ -52,11 +52,18 @@ void Session::Touch() {
   last_activity_ns_.store(absl::GetCurrentTimeNanos(), std::memory_order_relaxed);
 }
 
-absl::StatusOr<std::shared_ptr<FrameSink>> Session::Attach(std::shared_ptr<FrameSink> sink) {
+absl::StatusOr<std::shared_ptr<FrameSink>> Session::Attach(std::shared_ptr<FrameSink> sink,
+                                                           uint64_t stream_number) {
   Touch();
   absl::MutexLock lock(&mu_);
   if (closed_) return absl::FailedPreconditionError(absl::StrCat("session ", id_, " is closed"));
   if (draining_) return absl::UnavailableError("server is shutting down");
+  if (stream_number != 0 && stream_number < highest_stream_number_) {
+    return absl::AbortedError(absl::StrCat(
+        "stale stream: this is stream ", stream_number, " of session ", id_, ", and stream ",
+        highest_stream_number_, " has attached since; the newer stream keeps the session"));
+  }
+  highest_stream_number_ = std::max(highest_stream_number_, stream_number);
   std::shared_ptr<FrameSink> old = std::move(sink_);
   sink_ = std::move(sink);
   ever_attached_ = true;

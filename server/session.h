@@ -103,8 +103,10 @@ class Session : public std::enable_shared_from_this<Session> {
 
   // Makes `sink` the session's stream. Returns the stream it replaces (the
   // caller finishes it), or null. FailedPrecondition if the session is
-  // closed.
-  absl::StatusOr<std::shared_ptr<FrameSink>> Attach(std::shared_ptr<FrameSink> sink);
+  // closed; Aborted if `stream_number` (0 = not numbered) is lower than a
+  // number already attached: the client has moved on to a newer stream.
+  absl::StatusOr<std::shared_ptr<FrameSink>> Attach(std::shared_ptr<FrameSink> sink,
+                                                    uint64_t stream_number = 0);
   // The stream `sink` ended; the session becomes DETACHED if it was the
   // current one.
   void Detach(const FrameSink* sink);
@@ -170,6 +172,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::shared_ptr<FrameSink> sink_ ABSL_GUARDED_BY(mu_);
   bool ever_attached_ ABSL_GUARDED_BY(mu_) = false;
   uint32_t streams_attached_ ABSL_GUARDED_BY(mu_) = 0;
+  uint64_t highest_stream_number_ ABSL_GUARDED_BY(mu_) = 0;
   bool closed_ ABSL_GUARDED_BY(mu_) = false;
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool in_flight_ ABSL_GUARDED_BY(mu_) = false;

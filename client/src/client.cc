@@ -330,6 +330,9 @@ class SessionImpl final : public Session {
       stream_ctx_ = ctx.get();
       attach.mutable_attach()->set_session_id(session_id_);
       attach.mutable_attach()->set_resume_token(resume_token_);
+      // Numbered, so that if this stream's predecessor's attach reaches the
+      // server after this one, the server keeps this one.
+      attach.mutable_attach()->set_stream_number(++streams_started_);
       inflight_.clear();  // the old stream's answers are lost with it
       if (state_ != SessionState::kClosed) {
         state_ = attempt == 0 ? SessionState::kConnecting : SessionState::kReconnecting;
@@ -478,6 +481,7 @@ class SessionImpl final : public Session {
   std::condition_variable cv_;
   std::string session_id_;
   std::string resume_token_;
+  uint64_t streams_started_ = 0;
   SessionState state_ = SessionState::kConnecting;
   grpc::Status last_error_;
   bool closing_ = false;

@@ -133,17 +133,20 @@ bool WaitForSession(v1::HandLift::Stub* stub, const v1::OpenSessionResponse& ses
 }
 
 StreamClient::StreamClient(v1::HandLift::Stub* stub, const std::string& session_id,
-                           const std::string& token, bool use_metadata, absl::Duration deadline) {
+                           const std::string& token, bool use_metadata, absl::Duration deadline,
+                           uint64_t stream_number) {
   ctx_.set_deadline(DeadlineIn(deadline));
   if (use_metadata) {
     ctx_.AddMetadata("handlift-session-id", session_id);
     ctx_.AddMetadata("handlift-resume-token", token);
+    if (stream_number != 0) ctx_.AddMetadata("handlift-stream-number", std::to_string(stream_number));
   }
   stream_ = stub->Stream(&ctx_);
   if (!use_metadata) {
     v1::FrameIn attach;
     attach.mutable_attach()->set_session_id(session_id);
     attach.mutable_attach()->set_resume_token(token);
+    attach.mutable_attach()->set_stream_number(stream_number);
     stream_->Write(attach);
   }
   reader_ = std::thread([this] { ReadLoop(); });

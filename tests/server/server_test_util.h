@@ -67,8 +67,10 @@ bool WaitForSession(v1::HandLift::Stub* stub, const v1::OpenSessionResponse& ses
 // One Stream RPC. Attaches by metadata unless `attach_in_first_message`.
 class StreamClient {
  public:
+  // `stream_number` 0: the stream is not numbered (SessionAttach).
   StreamClient(v1::HandLift::Stub* stub, const std::string& session_id, const std::string& token,
-               bool use_metadata = true, absl::Duration deadline = absl::Seconds(60));
+               bool use_metadata = true, absl::Duration deadline = absl::Seconds(60),
+               uint64_t stream_number = 0);
   ~StreamClient();
 
   bool Write(const v1::FrameIn& frame);

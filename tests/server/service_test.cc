@@ -262,6 +262,66 @@ TEST_F(ServiceTest, NewerStreamTakesOverTheSession) {
   EXPECT_EQ(second.replies()[0].status().code(), 0);
 }
 
+// A client that gave up on a stream and resumed on a newer one: the old
+// stream's attach may reach the server late. Numbered streams keep the
+// newer one attached, by metadata and by attach message alike.
+TEST_F(ServiceTest, AStaleNumberedStreamDoesNotTakeTheSessionFromItsSuccessor) {
+  Start();
+  SynthInput in = MakeSynthInput(32, 4);
+  for (bool use_metadata : {true, false}) {
+    SCOPED_TRACE(use_metadata ? "metadata" : "attach message");
+    v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+    StreamClient second(stub(), open.session_id(), open.resume_token(), use_metadata,
+                        absl::Seconds(60), 2);
+    ASSERT_TRUE(second.Write(in.frames[0]));
+    ASSERT_TRUE(second.WaitUntil([](const std::vector<v1::PoseOut>& r) {
+      return !r.empty() && r.back().has_pose();
+    }));
+    StreamClient first(stub(), open.session_id(), open.resume_token(), use_metadata,
+                       absl::Seconds(60), 1);
+    grpc::Status s = first.Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::ABORTED);
+    EXPECT_THAT(s.error_message(), HasSubstr("stale stream"));
+    // The newer stream lives on, and a still newer one takes over as usual.
+    const size_t before = second.replies().size();
+    ASSERT_TRUE(second.Write(in.frames[1]));
+    ASSERT_TRUE(second.WaitForCount(before + 1));
+    EXPECT_EQ(second.replies().back().status().code(), 0);
+    EXPECT_FALSE(second.ended());
+    StreamClient third(stub(), open.session_id(), open.resume_token(), use_metadata,
+                       absl::Seconds(60), 3);
+    ASSERT_TRUE(third.Write(in.frames[2]));
+    ASSERT_TRUE(third.WaitUntil([](const std::vector<v1::PoseOut>& r) {
+      return !r.empty() && r.back().has_pose();
+    }));
+    grpc::Status superseded = second.Finish();
+    EXPECT_EQ(superseded.error_code(), grpc::StatusCode::ABORTED);
+    EXPECT_THAT(superseded.error_message(), HasSubstr("superseded"));
+    v1::SessionInfo info;
+    ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+    EXPECT_EQ(info.streams_attached(), 2u);  // the stale one never attached
+  }
+}
+
+TEST_F(ServiceTest, ABadStreamNumberIsRefusedByName) {
+  Start();
+  SynthInput in = MakeSynthInput(32, 4);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in));
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+  ctx.AddMetadata("handlift-session-id", open.session_id());
+  ctx.AddMetadata("handlift-resume-token", open.resume_token());
+  ctx.AddMetadata("handlift-stream-number", "two");
+  auto stream = stub()->Stream(&ctx);
+  v1::PoseOut out;
+  while (stream->Read(&out)) {
+  }
+  grpc::Status s = stream->Finish();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("handlift-stream-number"));
+  EXPECT_THAT(s.error_message(), HasSubstr("'two'"));
+}
+
 TEST_F(ServiceTest, NewestFrameWinsUnderAFloodingClient) {
   ServerOptions options = TestOptions();
   options.test_lift_delay = absl::Milliseconds(20);  // the session lifts ~50 frames/s
