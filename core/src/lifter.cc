@@ -274,6 +274,7 @@ class FrameSolver {
   // slot is unused, so every chain block is 4 x 4.
   static constexpr int kJointParams = 28;
   static constexpr int kHandParams = 8;
+  static constexpr int kTauParam = 6, kSpreadParam = 7;
   static constexpr int ChainParams(int f) { return kHandParams + 4 * f; }
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
 
@@ -693,8 +694,8 @@ class FrameSolver {
         (*g)(k) = 0;
       }
     };
-    freeze_if(6, pose.thumb_tau, l.tau_min, l.tau_max);
-    freeze_if(7, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
+    freeze_if(kTauParam, pose.thumb_tau, l.tau_min, l.tau_max);
+    freeze_if(kSpreadParam, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
     for (int f = 0; f < kNumFingers; ++f) {
       const int o = ChainParams(f);
       freeze_if(o, pose.gamma[f], l.gamma_min, l.gamma_max);
@@ -838,8 +839,8 @@ class FrameSolver {
           k_in_chain = j - BaseJoint(finger);
         }
         if (finger == kThumb) {
-          jg.col(6) = jq * dq_tau[j];
-          jg.col(7) = jq * dq_spread[j];
+          jg.col(kTauParam) = jq * dq_tau[j];
+          jg.col(kSpreadParam) = jq * dq_spread[j];
         } else {
           jg.rightCols<2>().setZero();
         }
@@ -866,10 +867,10 @@ class FrameSolver {
       {
         const double tau0 = previous_ ? previous_->thumb_tau : profile_.thumb_rest_tau;
         const double spread0 = previous_ ? previous_->thumb_spread : profile_.thumb_rest_spread;
-        h(6, 6) += prior_w_;
-        g(6) += prior_w_ * (pose.thumb_tau - tau0);
-        h(7, 7) += prior_w_;
-        g(7) += prior_w_ * (pose.thumb_spread - spread0);
+        h(kTauParam, kTauParam) += prior_w_;
+        g(kTauParam) += prior_w_ * (pose.thumb_tau - tau0);
+        h(kSpreadParam, kSpreadParam) += prior_w_;
+        g(kSpreadParam) += prior_w_ * (pose.thumb_spread - spread0);
         for (int f = 0; f < kNumFingers; ++f) {
           double center[4];
           PriorCenter(f, center);
@@ -897,8 +898,8 @@ class FrameSolver {
         HandPose cand = pose;
         cand.hand_rotation = ExpSO3(step.segment<3>(0)) * pose.hand_rotation;
         cand.wrist = pose.wrist + step.segment<3>(3);
-        cand.thumb_tau += step(6);
-        cand.thumb_spread += step(7);
+        cand.thumb_tau += step(kTauParam);
+        cand.thumb_spread += step(kSpreadParam);
         for (int f = 0; f < kNumFingers; ++f) {
           cand.gamma[f] += step(ChainParams(f));
           for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(ChainParams(f) + 1 + k);
