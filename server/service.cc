@@ -64,13 +64,6 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     }
     const auto& md = ctx_->client_metadata();
     auto id_it = md.find(kSessionIdKey);
-    // A call cancelled before we got to it (a client that gave up on it and
-    // resumed on a newer stream) must not take the session from the newer
-    // stream, whose start gRPC may have dispatched first.
-    if (id_it != md.end() && ctx_->IsCancelled()) {
-      EndStream(grpc::Status::CANCELLED);
-      return;
-    }
     if (id_it != md.end()) {
       auto token_it = md.find(kResumeTokenKey);
       std::string id(id_it->second.data(), id_it->second.size());
@@ -114,12 +107,6 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
       if (!session) {
-        // As at the start: a call the client has already given up on must
-        // not take the session from the newer stream it resumed on.
-        if (ctx_->IsCancelled()) {
-          EndStream(grpc::Status::CANCELLED);
-          return;
-        }
         absl::Status s = AttachTo(request_.attach().session_id(), request_.attach().resume_token(),
                                   request_.attach().stream_number());
         if (!s.ok()) {
@@ -275,6 +262,10 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
 
   absl::Status AttachTo(absl::string_view id, absl::string_view token, uint64_t stream_number) {
     if (id.empty()) return Invalid("session_id", "required");
+    // A call cancelled before we got to it (a client that gave up on it and
+    // resumed on a newer stream) must not take the session from the newer
+    // stream, whose attach gRPC may have dispatched first.
+    if (ctx_->IsCancelled()) return absl::CancelledError("the call was cancelled before it attached");
     auto session = service_->registry()->Find(id, token);
     if (!session.ok()) return session.status();
     auto previous = (*session)->Attach(shared_from_this(), stream_number);
