@@ -76,15 +76,19 @@ BENCHMARK(BM_LiftCold)->Arg(11)->Arg(21);
 void BM_LiftWarm(benchmark::State& state) {
   const Fixture& f = GetFixture();
   const auto& frames = state.range(0) == 11 ? f.frames11 : f.frames21;
-  auto lifter = Lifter::Create(f.profile);
+  LiftOptions options;
+  options.track = state.range(1) != 0;
+  auto lifter = Lifter::Create(f.profile, options);
   if (!lifter.ok()) {
     state.SkipWithError("lifter");
     return;
   }
   SequenceLifter seq(*lifter);
   size_t i = 0;
+  int64_t tracked = 0;
   for (auto _ : state) {
     auto r = seq.Lift(frames[i], f.camera);
+    tracked += r.ok() && (r->flags & kTracked) != 0;
     benchmark::DoNotOptimize(r);
     if (++i == frames.size()) {
       i = 0;
@@ -92,8 +96,10 @@ void BM_LiftWarm(benchmark::State& state) {
     }
   }
   state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+  state.counters["tracked"] = static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
 }
-BENCHMARK(BM_LiftWarm)->Arg(11)->Arg(21);
+// track 1: LiftOptions::track (the default); 0: every frame searched.
+BENCHMARK(BM_LiftWarm)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
 
 struct UserStream {
   CameraIntrinsics camera;
@@ -116,7 +122,9 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
       state.SkipWithError("synth");
       return;
     }
-    auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile));
+    LiftOptions options;
+    options.track = state.range(1) != 0;
+    auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile), options);
     if (!lifter.ok()) {
       state.SkipWithError("lifter");
       return;
@@ -136,9 +144,11 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
   }
   size_t frame = 0;
   int user = 0;
+  int64_t tracked = 0;
   for (auto _ : state) {
     UserStream& us = users[user];
     auto r = us.lifter->Lift(us.frames[frame], us.camera);
+    tracked += r.ok() && (r->flags & kTracked) != 0;
     benchmark::DoNotOptimize(r);
     if (++user == kUsers) {
       user = 0;
@@ -149,8 +159,9 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
     }
   }
   state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+  state.counters["tracked"] = static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
 }
-BENCHMARK(BM_LiftWarmManyUsers)->Arg(11)->Arg(21);
+BENCHMARK(BM_LiftWarmManyUsers)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
 
 void BM_BuildTables(benchmark::State& state) {
   const Fixture& f = GetFixture();

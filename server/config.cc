@@ -45,6 +45,13 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        &o->keepalive_time},
       {"drain-timeout", Kind::kDuration, "graceful shutdown deadline on SIGTERM (e.g. 10s)",
        &o->drain_timeout},
+      {"track", Kind::kBool,
+       "lift a stream's frames by tracking the previous pose, searching only when it does not "
+       "fit",
+       &o->lift_options.track},
+      {"track-search-every", Kind::kInt,
+       "track at most this many frames in a row, then search (0 = no limit)",
+       &o->lift_options.track_search_every},
       {"echo", Kind::kBool, "answer frames without lifting (latency baseline)", &o->echo},
       {"log-level", Kind::kLogLevel, "debug | info | warn | error | off", &o->log_level},
       {"test-lift-delay", Kind::kDuration, "TESTS ONLY: sleep this long before every lift",

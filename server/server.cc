@@ -38,6 +38,9 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   if (options.max_message_bytes < 1024) {
     return absl::InvalidArgumentError("--max-message-bytes: must be >= 1024");
   }
+  if (options.lift_options.track_search_every < 0) {
+    return absl::InvalidArgumentError("--track-search-every: must be >= 0");
+  }
   SetLogLevel(options.log_level);
   std::unique_ptr<HandliftServer> server(new HandliftServer(options));
   HandliftServer& s = *server;

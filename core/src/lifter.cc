@@ -184,12 +184,7 @@ class FrameSolver {
     if (!candidates.empty()) {
       double best_palm = std::numeric_limits<double>::infinity();
       for (const PalmSolution& c : candidates) best_palm = std::min(best_palm, c.cost);
-      const Eigen::Vector3d* pts[6];
-      int joints[6];
-      const int dof = 2 * PalmPoints(pts, joints) - 6;
-      const double sigma = std::clamp(std::sqrt(best_palm / dof), kMinNoisePx, kMaxNoisePx);
-      prior_w_ = std::pow(options_.prior_px * sigma, 2);
-      tilt_w_ = options_.tilt_prior * sigma;
+      SetNoiseWeights(best_palm);
       if (tilt_w_ > 0) {
         std::vector<PalmSolution> refit;
         refit.swap(candidates);
@@ -261,7 +256,88 @@ class FrameSolver {
     return best;
   }
 
+  // Tracking (LiftOptions::track): the previous frame's pose, its palm
+  // refitted and then every joint refined together, is the answer when it
+  // fits this frame as well as the stream's noise allows: every finger's
+  // and the palm's RMS re-projection within track_gate_sigmas times
+  // `stream_noise_px`. That is the noise a search estimated on a recent
+  // frame, not this frame's own estimate: a palm refined into a wrong basin
+  // has a large residual, which would pass for noise and widen its own
+  // gate. Otherwise (the hand jumped, a finger flicked into another basin)
+  // false, and the full search has to run. The
+  // search's candidates are all mirror flips and table basins of which, at
+  // 60 Hz, the previous frame's is almost always the one the search would
+  // pick: its temporal cost favours it (Solve()).
+  // The frame's pixel noise estimated by the last Solve() or Track().
+  double noise_px() const { return noise_px_; }
+
+  bool Track(double stream_noise_px, HandSolution* out) {
+    // Solve() after a refused track must start as it would have: from the
+    // priors' initial weights, not this frame's (its first palm pass runs
+    // without the tilt prior).
+    const double prior_w = prior_w_, tilt_w = tilt_w_;
+    if (TrackOrFalse(stream_noise_px, out)) return true;
+    prior_w_ = prior_w;
+    tilt_w_ = tilt_w;
+    noise_px_ = 0;
+    return false;
+  }
+
  private:
+  bool TrackOrFalse(double stream_noise_px, HandSolution* out) {
+    const double first_tolerance = options_.tilt_prior > 0
+                                       ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
+                                       : options_.tolerance_px;
+    PalmSolution palm = RefinePalm(previous_->hand_rotation, previous_->wrist,
+                                   options_.max_iterations, first_tolerance);
+    if (!std::isfinite(palm.cost)) return false;
+    SetNoiseWeights(palm.cost);
+    if (tilt_w_ > 0) {
+      const int first = palm.iterations;
+      palm = RefinePalm(palm.rotation, palm.wrist, 4, options_.tolerance_px);
+      palm.iterations += first;
+      if (!std::isfinite(palm.cost)) return false;
+    }
+    HandSolution s;
+    s.pose = *previous_;
+    s.pose.hand_rotation = palm.rotation;
+    s.pose.wrist = palm.wrist;
+    s.iterations = palm.iterations;
+    RefineJointly(&s);
+    if (!std::isfinite(s.cost)) return false;
+    // The gate, per group of joints: the palm's (wrist, MCPs, thumb CMC)
+    // and each finger's own.
+    const Joints3 q = ForwardKinematics(profile_, palm_, s.pose);
+    double sum[kNumFingers + 1] = {0, 0, 0, 0, 0, 0};
+    int count[kNumFingers + 1] = {0, 0, 0, 0, 0, 0};
+    for (int j = 0; j < kNumJoints; ++j) {
+      if (!JointInFit(j)) continue;
+      int group = kNumFingers;  // the palm
+      if (j >= kThumbMcp) {
+        const int finger = j <= kThumbTip ? kThumb : (j - 1) / 4;
+        if (j != BaseJoint(finger) || finger == kThumb) group = finger;
+      }
+      sum[group] += obs_.w[j] * proj_.Residual(q[j], obs_.px[j]).squaredNorm();
+      ++count[group];
+    }
+    const double gate =
+        options_.track_gate_sigmas * std::clamp(stream_noise_px, kMinNoisePx, kMaxNoisePx);
+    for (int g = 0; g <= kNumFingers; ++g) {
+      if (count[g] > 0 && sum[g] > gate * gate * count[g]) return false;
+    }
+    const Eigen::Vector3d thumb_dir =
+        ThumbDirection(palm_, s.pose.thumb_tau, s.pose.thumb_spread);
+    for (int f = 0; f < kNumFingers; ++f) {
+      FlagChain(internal::MakeChain(profile_, palm_, tables_, f, s.pose.hand_rotation,
+                                    s.pose.wrist, thumb_dir),
+                s.pose, &s.flags);
+    }
+    AddPalmFlags(s);
+    s.flags |= kTracked;
+    *out = s;
+    return true;
+  }
+
   static constexpr double kTemporalPxPerRad = 5.0;
   static constexpr double kFirstPassTolerancePx = 0.05;
   static constexpr double kSameBasinRad = 0.25;
@@ -277,6 +353,20 @@ class FrameSolver {
   static constexpr int kTauParam = 6, kSpreadParam = 7;
   static constexpr int ChainParams(int f) { return kHandParams + 4 * f; }
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
+
+  // The palm's residual (its cost without the tilt prior) tells the
+  // frame's pixel noise, by its 2n - 6 degrees of freedom; the priors are
+  // weighed by it. Returns the noise estimate, pixels.
+  double SetNoiseWeights(double palm_cost) {
+    const Eigen::Vector3d* pts[6];
+    int joints[6];
+    const int dof = 2 * PalmPoints(pts, joints) - 6;
+    const double sigma = std::clamp(std::sqrt(palm_cost / dof), kMinNoisePx, kMaxNoisePx);
+    prior_w_ = std::pow(options_.prior_px * sigma, 2);
+    tilt_w_ = options_.tilt_prior * sigma;
+    noise_px_ = sigma;
+    return sigma;
+  }
 
   // Scaled-orthographic pose of the planar palm: the two mirror solutions
   // of a planar shape seen from afar. Returns how many it produced.
@@ -1018,6 +1108,7 @@ class FrameSolver {
   double prior_w_;  // prior_px times the frame's noise estimate, squared
   Eigen::Vector3d palm_centroid_;
   double tilt_w_ = 0;  // tilt_prior times the noise estimated for this frame
+  double noise_px_ = 0;  // that estimate, pixels
 };
 
 }  // namespace
@@ -1037,6 +1128,10 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
     return absl::InvalidArgumentError(
         "lifter: tolerance_px, prior_px must be >= 0, refine_tolerance in [0, 1), flip_ratio >= 1");
   }
+  if (!(options.track_gate_sigmas > 0) || options.track_search_every < 0) {
+    return absl::InvalidArgumentError(
+        "lifter: track_gate_sigmas must be > 0 and track_search_every >= 0");
+  }
   auto tables = GetHandTables(*profile, options.tables);
   if (!tables.ok()) return tables.status();
   return Lifter(std::move(profile), *std::move(tables), options);
@@ -1044,6 +1139,23 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
 
 absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
                                         const HandPose* warm_start) const {
+  return LiftFrame(keypoints, camera, warm_start, /*stream_noise_px=*/-1);
+}
+
+absl::StatusOr<LiftResult> Lifter::Track(const Keypoints2D& keypoints,
+                                         const CameraIntrinsics& camera, const HandPose& previous,
+                                         double stream_noise_px) const {
+  if (!std::isfinite(stream_noise_px) || stream_noise_px < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("track: stream_noise_px must be finite and >= 0, got ", stream_noise_px));
+  }
+  return LiftFrame(keypoints, camera, &previous, stream_noise_px);
+}
+
+absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
+                                             const CameraIntrinsics& camera,
+                                             const HandPose* previous,
+                                             double stream_noise_px) const {
   if (auto s = camera.Validate(); !s.ok()) return s;
   for (int j : kRequiredJoints) {
     if (!keypoints.Has(j)) {
@@ -1077,8 +1189,9 @@ absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const Came
     obs.w[j] = std::max(1e-3, static_cast<double>(conf));
   }
   const Projector proj{camera.fx, camera.fy, camera.cx, camera.cy};
-  FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, warm_start);
-  HandSolution sol = solver.Solve();
+  FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, previous);
+  HandSolution sol;
+  if (stream_noise_px < 0 || !solver.Track(stream_noise_px, &sol)) sol = solver.Solve();
   if (!std::isfinite(sol.cost)) {
     return absl::InternalError("lift: no palm pose could be found for these keypoints");
   }
@@ -1090,6 +1203,7 @@ absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const Came
   r.wrist = sol.pose.wrist;
   r.iterations = sol.iterations;
   r.residual_px = std::sqrt(sol.reproj / std::max(1, sol.used));
+  r.noise_px = solver.noise_px();
   r.flags = sol.flags;
   if (r.residual_px > 1.0) {
     HandPose clamped = sol.pose;
@@ -1117,11 +1231,21 @@ absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const Came
 
 absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
                                                 const CameraIntrinsics& camera) {
-  auto r = lifter_.Lift(keypoints, camera, previous_ ? &*previous_ : nullptr);
+  const LiftOptions& o = lifter_.options();
+  const bool track = previous_.has_value() && o.track &&
+                     (o.track_search_every == 0 || tracked_in_a_row_ + 1 < o.track_search_every);
+  auto r = track ? lifter_.Track(keypoints, camera, *previous_, searched_noise_px_)
+                 : lifter_.Lift(keypoints, camera, previous_ ? &*previous_ : nullptr);
   if (r.ok()) {
     previous_ = r->pose;
+    if ((r->flags & kTracked) != 0) {
+      ++tracked_in_a_row_;
+    } else {
+      tracked_in_a_row_ = 0;
+      searched_noise_px_ = r->noise_px;
+    }
   } else {
-    previous_.reset();
+    Reset();
   }
   return r;
 }

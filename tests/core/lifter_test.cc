@@ -244,6 +244,117 @@ TEST(SequenceLifterTest, WarmStartTracksAndStaysCompliant) {
   EXPECT_GT(Auc(errors), 0.85);
 }
 
+TEST(SequenceLifterTest, TrackingIsAsAccurateAsTheSearchAndSearchesOnSchedule) {
+  // Noisy keypoints, as a detector gives them: tracking must take most
+  // frames (it is the fast path), lose nothing against the warm-started
+  // search on every frame, and leave at most track_search_every - 1
+  // frames in a row to it.
+  for (uint64_t seed : {21, 22}) {
+    const SynthSequence s = Sequence(seed, Handedness::kRight, SynthCamera::kEgocentric, 240);
+    LiftOptions search_only;
+    search_only.track = false;
+    SequenceLifter tracking(MakeLifter(s.profile));
+    SequenceLifter searching(MakeLifter(s.profile, search_only));
+    const int every = tracking.lifter().options().track_search_every;
+    ASSERT_GT(every, 1);
+    std::mt19937 rng(seed);
+    std::vector<double> tracked_errors, searched_errors;
+    int tracked = 0, in_a_row = 0;
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask, 2.0, &rng);
+      auto t = tracking.Lift(k, s.camera);
+      auto f = searching.Lift(k, s.camera);
+      ASSERT_TRUE(t.ok() && f.ok());
+      ExpectCompliant(s.profile, *t);
+      EXPECT_EQ(f->flags & kTracked, 0u);
+      if (t->flags & kTracked) {
+        ++tracked;
+        ++in_a_row;
+        EXPECT_LT(in_a_row, every) << "frame " << n;
+      } else {
+        in_a_row = 0;
+      }
+      for (int j = 1; j < kNumJoints; ++j) {
+        tracked_errors.push_back(1000 * (t->joints[j] - s.joints[n][j]).norm());
+        searched_errors.push_back(1000 * (f->joints[j] - s.joints[n][j]).norm());
+      }
+    }
+    EXPECT_GT(tracked, static_cast<int>(s.joints.size()) * 3 / 4) << "seed " << seed;
+    EXPECT_GE(Auc(tracked_errors), Auc(searched_errors) - 0.01) << "seed " << seed;
+  }
+}
+
+TEST(LifterTest, TrackingFromThePreviousPoseIsExactAndARefusedTrackSearches) {
+  const SynthSequence s = Sequence(23);
+  const SynthSequence other = Sequence(24, Handedness::kRight, SynthCamera::kFrontal, 10);
+  const Lifter lifter = MakeLifter(s.profile);
+  LiftOptions never;
+  never.track_gate_sigmas = 1e-9;  // no fit passes: every track is refused
+  const Lifter refusing = MakeLifter(s.profile, never);
+  int tracked = 0;
+  for (size_t n = 1; n < s.joints.size(); n += 4) {
+    const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask);
+    // From the previous frame's pose: as exact as the search.
+    auto previous = lifter.Lift(Project(s.camera, s.joints[n - 1], kAllJointsMask), s.camera);
+    ASSERT_TRUE(previous.ok());
+    auto r = lifter.Track(k, s.camera, previous->pose, previous->noise_px);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ExpectCompliant(s.profile, *r);
+    if (r->flags & kTracked) ++tracked;
+    if ((r->flags & 0xffffu) == 0) {
+      for (int j = 0; j < kNumJoints; ++j) {
+        EXPECT_LT((r->joints[j] - s.joints[n][j]).norm(), 2e-3)
+            << "frame " << n << " joint " << JointName(j);
+      }
+    }
+    // A refused track is the warm-started search, bit for bit (nothing of
+    // the attempt leaks into it), from a close pose or from another hand's
+    // seen by another camera.
+    auto wrong = lifter.Lift(Project(other.camera, other.joints[0], kAllJointsMask), other.camera);
+    ASSERT_TRUE(wrong.ok());
+    for (const HandPose* from : {&previous->pose, &wrong->pose}) {
+      auto searched = refusing.Track(k, s.camera, *from, previous->noise_px);
+      auto lifted = refusing.Lift(k, s.camera, from);
+      ASSERT_TRUE(searched.ok() && lifted.ok());
+      EXPECT_EQ(searched->flags & kTracked, 0u) << "frame " << n;
+      EXPECT_EQ(searched->flags, lifted->flags) << "frame " << n;
+      for (int j = 0; j < kNumJoints; ++j) {
+        EXPECT_EQ(searched->joints[j], lifted->joints[j]) << "frame " << n << " joint " << j;
+      }
+    }
+    // Whatever tracking from that far makes of the frame, it is a
+    // skeleton that fits it.
+    auto far = lifter.Track(k, s.camera, wrong->pose, previous->noise_px);
+    ASSERT_TRUE(far.ok());
+    ExpectCompliant(s.profile, *far);
+    EXPECT_LT(far->residual_px, 1.0) << "frame " << n;
+  }
+  EXPECT_GT(tracked, 0);
+}
+
+TEST(LifterTest, BadTrackingOptionsAreRefusedByName) {
+  const auto p = std::make_shared<const HandProfile>(HandProfile::DefaultAdult());
+  LiftOptions o;
+  o.track_gate_sigmas = 0;
+  auto l = Lifter::Create(p, o);
+  EXPECT_EQ(l.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(l.status().message().find("track_gate_sigmas"), std::string::npos);
+  o = {};
+  o.track_search_every = -1;
+  l = Lifter::Create(p, o);
+  EXPECT_NE(l.status().message().find("track_search_every"), std::string::npos);
+  const Lifter lifter = MakeLifter(*p);
+  const SynthSequence s = Sequence(25, Handedness::kRight, SynthCamera::kEgocentric, 2);
+  const Keypoints2D k = Project(s.camera, s.joints[1], kAllJointsMask);
+  auto first = lifter.Lift(Project(s.camera, s.joints[0], kAllJointsMask), s.camera);
+  ASSERT_TRUE(first.ok());
+  for (double noise : {-1.0, std::nan("")}) {
+    auto r = lifter.Track(k, s.camera, first->pose, noise);
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find("stream_noise_px"), std::string::npos);
+  }
+}
+
 TEST(SkeletonFitterTest, ExactAndNoisy3D) {
   const SynthSequence s = Sequence(14, Handedness::kLeft, SynthCamera::kFrontal, 60);
   auto fitter = SkeletonFitter::Create(std::make_shared<const HandProfile>(s.profile));

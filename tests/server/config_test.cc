@@ -42,6 +42,9 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(c->options.log_level, LogLevel::kDebug);
   EXPECT_TRUE(Parse({"--help"})->help);
   EXPECT_TRUE(Parse({"--mutex-deadlock-detection"})->mutex_deadlock_detection);
+  EXPECT_TRUE(d->options.lift_options.track);
+  EXPECT_FALSE(Parse({"--track=false"})->options.lift_options.track);
+  EXPECT_EQ(Parse({"--track-search-every=5"})->options.lift_options.track_search_every, 5);
   EXPECT_TRUE(Parse({}, {{"HANDLIFT_MUTEX_DEADLOCK_DETECTION", "1"}})->mutex_deadlock_detection);
   EXPECT_THAT(UsageText(), HasSubstr("HANDLIFT_METRICS_LISTEN"));
 }

@@ -53,6 +53,10 @@ enum LiftFlag : uint32_t {
   kResolvedFromPrevious = 1u << 16,
   // The solution ran into a joint limit (the input is not compliant).
   kHitLimits = 1u << 17,
+  // Tracked from the previous frame (Lifter::Track) without the full
+  // search; kPalmFlipAmbiguous and kThumbMcpAmbiguous, which only the
+  // search can tell, are then not set.
+  kTracked = 1u << 18,
 };
 constexpr uint32_t FingerPlaneFlag(int f) { return kFingerPlaneContainsRayBase << f; }
 
@@ -107,6 +111,20 @@ struct LiftOptions {
   double collapse_px = 4.0;            // palm extent below which it collapsed
   double ray_plane_angle_deg = 8.0;    // ray-in-plane angle
   double flip_ratio = 1.5;             // residual ratio below which flips tie
+  // SequenceLifter: whether a frame is first tracked from the previous one
+  // (Lifter::Track), falling back to the full search when the tracked pose
+  // does not fit. Tracking skips the palm candidates and the table
+  // searches, most of a lift's time.
+  bool track = true;
+  // Tracking's gate: the palm's and every finger's RMS re-projection error
+  // must be within this many times the stream's noise (estimated from the
+  // palm's residual on the last searched frame, as for the priors; at least
+  // 0.1 px).
+  double track_gate_sigmas = 5.0;
+  // SequenceLifter: at most this many frames in a row are tracked; the next
+  // runs the full search (warm-started), which can leave a basin tracking
+  // would keep. 0: no limit.
+  int track_search_every = 30;
   FingerTableOptions tables;
 };
 
@@ -118,6 +136,9 @@ struct LiftResult {
   Eigen::Vector3d wrist;              // o
   int iterations = 0;
   double residual_px = 0;  // RMS reprojection error over the used joints
+  // The frame's pixel noise as estimated from the palm's residual (clamped
+  // to [0.1, 10]); it weighs the priors.
+  double noise_px = 0;
   uint32_t flags = 0;      // LiftFlag bits
 };
 
@@ -138,6 +159,18 @@ class Lifter {
                                   const CameraIntrinsics& camera,
                                   const HandPose* warm_start = nullptr) const;
 
+  // Lifts one frame of a stream by refining `previous` (the previous
+  // frame's pose) instead of searching; the result has kTracked set. When
+  // the refined pose does not fit within LiftOptions::track_gate_sigmas
+  // times `stream_noise_px` (the stream's pixel noise: a recent searched
+  // frame's LiftResult::noise_px) the frame is lifted exactly as
+  // Lift(keypoints, camera, &previous) would, without kTracked.
+  // Errors: as Lift(); InvalidArgument if stream_noise_px is negative or
+  // not finite.
+  absl::StatusOr<LiftResult> Track(const Keypoints2D& keypoints,
+                                   const CameraIntrinsics& camera, const HandPose& previous,
+                                   double stream_noise_px) const;
+
   const HandProfile& profile() const { return *profile_; }
   const std::shared_ptr<const HandProfile>& shared_profile() const {
     return profile_;
@@ -145,6 +178,10 @@ class Lifter {
   const LiftOptions& options() const { return options_; }
 
  private:
+  // Tracks when stream_noise_px >= 0, else searches.
+  absl::StatusOr<LiftResult> LiftFrame(const Keypoints2D& keypoints,
+                                       const CameraIntrinsics& camera,
+                                       const HandPose* previous, double stream_noise_px) const;
   Lifter(std::shared_ptr<const HandProfile> profile,
          std::shared_ptr<const HandTables> tables, const LiftOptions& options)
       : profile_(std::move(profile)),
@@ -157,15 +194,21 @@ class Lifter {
   LiftOptions options_;
 };
 
-// Lifts a stream: warm-starts every frame from the previous result and uses
-// it to resolve ambiguities. Not thread-safe (one per stream); cheap to copy.
+// Lifts a stream: tracks every frame from the previous result
+// (LiftOptions::track, track_search_every) or warm-starts the full search
+// from it, and uses it to resolve ambiguities. Not thread-safe (one per
+// stream); cheap to copy.
 class SequenceLifter {
  public:
   explicit SequenceLifter(Lifter lifter) : lifter_(std::move(lifter)) {}
   absl::StatusOr<LiftResult> Lift(const Keypoints2D& keypoints,
                                   const CameraIntrinsics& camera);
   // Forgets the previous frame (e.g. after the hand left the view).
-  void Reset() { previous_.reset(); }
+  void Reset() {
+    previous_.reset();
+    tracked_in_a_row_ = 0;
+    searched_noise_px_ = 0;
+  }
   // Swaps the profile (e.g. after calibration) keeping the stream state.
   void SetLifter(Lifter lifter) { lifter_ = std::move(lifter); }
   const Lifter& lifter() const { return lifter_; }
@@ -173,6 +216,8 @@ class SequenceLifter {
  private:
   Lifter lifter_;
   std::optional<HandPose> previous_;
+  int tracked_in_a_row_ = 0;
+  double searched_noise_px_ = 0;  // the last searched frame's noise_px
 };
 
 }  // namespace handlift
