@@ -96,7 +96,8 @@ void BM_LiftWarm(benchmark::State& state) {
     }
   }
   state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
-  state.counters["tracked"] = static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
+  state.counters["tracked"] =
+      static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
 }
 // track 1: LiftOptions::track (the default); 0: every frame searched.
 BENCHMARK(BM_LiftWarm)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
@@ -159,7 +160,8 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
     }
   }
   state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
-  state.counters["tracked"] = static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
+  state.counters["tracked"] =
+      static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
 }
 BENCHMARK(BM_LiftWarmManyUsers)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
 

@@ -325,11 +325,10 @@ class FrameSolver {
     for (int g = 0; g <= kNumFingers; ++g) {
       if (count[g] > 0 && sum[g] > gate * gate * count[g]) return false;
     }
-    const Eigen::Vector3d thumb_dir =
-        ThumbDirection(palm_, s.pose.thumb_tau, s.pose.thumb_spread);
+    const Eigen::Vector3d thumb_dir = ThumbDirection(palm_, s.pose.thumb_tau, s.pose.thumb_spread);
     for (int f = 0; f < kNumFingers; ++f) {
-      FlagChain(internal::MakeChain(profile_, palm_, tables_, f, s.pose.hand_rotation,
-                                    s.pose.wrist, thumb_dir),
+      FlagChain(internal::MakeChain(profile_, palm_, tables_, f, s.pose.hand_rotation, s.pose.wrist,
+                                    thumb_dir),
                 s.pose, &s.flags);
     }
     AddPalmFlags(s);

@@ -167,9 +167,8 @@ class Lifter {
   // Lift(keypoints, camera, &previous) would, without kTracked.
   // Errors: as Lift(); InvalidArgument if stream_noise_px is negative or
   // not finite.
-  absl::StatusOr<LiftResult> Track(const Keypoints2D& keypoints,
-                                   const CameraIntrinsics& camera, const HandPose& previous,
-                                   double stream_noise_px) const;
+  absl::StatusOr<LiftResult> Track(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
+                                   const HandPose& previous, double stream_noise_px) const;
 
   const HandProfile& profile() const { return *profile_; }
   const std::shared_ptr<const HandProfile>& shared_profile() const {
@@ -179,8 +178,7 @@ class Lifter {
 
  private:
   // Tracks when stream_noise_px >= 0, else searches.
-  absl::StatusOr<LiftResult> LiftFrame(const Keypoints2D& keypoints,
-                                       const CameraIntrinsics& camera,
+  absl::StatusOr<LiftResult> LiftFrame(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
                                        const HandPose* previous, double stream_noise_px) const;
   Lifter(std::shared_ptr<const HandProfile> profile,
          std::shared_ptr<const HandTables> tables, const LiftOptions& options)
