@@ -163,6 +163,7 @@ TEST_F(Cli, UsageErrorsExitTwoAndSayWhy) {
       {{"eval", "--dataset", "d", "--profile", "p.json", "--calibrate", "gt"},
        "give --profile or --calibrate, not both"},
       {{"eval", "--dataset", "d", "--method", "magic"}, "--method must be fast or ceres, got 'magic'"},
+      {{"eval", "--dataset", "d", "--no-track"}, "--no-track needs --sequence"},
   };
   for (const Case& c : cases) {
     const Result r = Run(c.args);

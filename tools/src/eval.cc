@@ -99,9 +99,12 @@ class CeresMethod : public EvalMethod {
 absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view name,
                                                            const HandProfile& profile,
                                                            const CameraIntrinsics& camera,
-                                                           bool sequence) {
+                                                           bool sequence, bool track) {
   if (name == "fast") {
-    absl::StatusOr<Lifter> lifter = Lifter::Create(std::make_shared<const HandProfile>(profile));
+    LiftOptions options;
+    options.track = track;
+    absl::StatusOr<Lifter> lifter =
+        Lifter::Create(std::make_shared<const HandProfile>(profile), options);
     if (!lifter.ok()) return lifter.status();
     return std::unique_ptr<EvalMethod>(new FastMethod(*std::move(lifter), camera, sequence));
   }

@@ -26,7 +26,7 @@ namespace {
 constexpr char kUsage[] =
     R"(usage: handlift eval --dataset DIR [--hand right|left] [--sigma 0,3,5] [--joints fl11|all]
                      [--profile P.json | --calibrate gt|2d|2d-fl11] [--method fast|ceres]
-                     [--sequence]
+                     [--sequence [--no-track]]
                      [--frames N] [--seed S] [--out-dir D]
 
 The paper's protocol on DIR (joints3d.csv + camera.json): projects the ground
@@ -48,7 +48,10 @@ ground-truth root ("aligned") and as is ("unaligned").
   --profile P.json   a given profile instead
   --method NAME      the lifter: fast (Fast Lifting; default) or ceres (the Ceres
                      nonlinear least-squares reference, docs/performance.md)
-  --sequence         lift in order with warm start (default: every frame alone)
+  --sequence         lift in order, as the server lifts a stream: each frame
+                     tracked from the previous one, searched when tracking does
+                     not fit and every 30th frame (default: every frame alone)
+  --no-track         with --sequence: search every frame, warm-started
   --frames N         use the first N frames only
   --seed S           noise seed (default 1): same seed, same numbers
   --out-dir D        where pck.csv, summary.csv and pck.svg go (default
@@ -80,6 +83,7 @@ int Run(const std::vector<std::string>& args) {
                                                        {"calibrate"},
                                                        {"method"},
                                                        {"sequence", false},
+                                                       {"no-track", false},
                                                        {"frames"},
                                                        {"seed"},
                                                        {"out-dir"}},
@@ -104,6 +108,8 @@ int Run(const std::vector<std::string>& args) {
   }
   const std::string out_dir = flags->Get("out-dir", "handlift-eval");
   const bool sequence = flags->Has("sequence");
+  const bool track = !flags->Has("no-track");
+  if (!track && !sequence) return UsageError(kCommand, "--no-track needs --sequence");
   const std::filesystem::path dir(*dataset);
   const std::string gt_path = (dir / "joints3d.csv").string();
   const std::string camera_path = (dir / "camera.json").string();
@@ -173,7 +179,9 @@ int Run(const std::vector<std::string>& args) {
 
   std::printf("handlift eval: %s, %zu frames, %s hand, method %s, %s\nprofile: %s\n",
               dataset->c_str(), n, std::string(HandednessName(*hand)).c_str(), method->c_str(),
-              sequence ? "sequence (warm start)" : "every frame alone", profile_note.c_str());
+              !sequence ? "every frame alone"
+              : track   ? "sequence (tracking, search on misfit and every 30th frame)"
+                        : "sequence (every frame searched, warm-started)", profile_note.c_str());
   if (!calibrate_2d) std::fputs(DescribeProfile(profile).c_str(), stdout);
 
   std::vector<Row> rows;
@@ -221,7 +229,7 @@ int Run(const std::vector<std::string>& args) {
       }
       const HandProfile& row_profile = sigma_profile;
       absl::StatusOr<std::unique_ptr<EvalMethod>> m =
-          MakeEvalMethod(*method, row_profile, *camera, sequence);
+          MakeEvalMethod(*method, row_profile, *camera, sequence, track);
       if (!m.ok()) return DataError(kCommand, m.status());
       Progress progress(absl::StrFormat("eval sigma %g %s", sigma, joints),
                         static_cast<int64_t>(n));
