@@ -162,7 +162,8 @@ TEST_F(Cli, UsageErrorsExitTwoAndSayWhy) {
       {{"eval", "--dataset", "d", "--sigma", "0,x"}, "--sigma must be a comma-separated list"},
       {{"eval", "--dataset", "d", "--profile", "p.json", "--calibrate", "gt"},
        "give --profile or --calibrate, not both"},
-      {{"eval", "--dataset", "d", "--method", "magic"}, "--method must be fast or ceres, got 'magic'"},
+      {{"eval", "--dataset", "d", "--method", "magic"},
+       "--method must be fast or ceres, got 'magic'"},
       {{"eval", "--dataset", "d", "--no-track"}, "--no-track needs --sequence"},
   };
   for (const Case& c : cases) {

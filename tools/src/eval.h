@@ -64,9 +64,9 @@ class EvalMethod {
 };
 
 // The methods `--method` accepts. "fast": Fast Lifting (handlift::Lifter, or
-// SequenceLifter when `sequence`, tracking unless `track` is false). "ceres": the classical reference lifter
-// (handlift::CeresLifter, tools/ceres; warm-started in sequence mode). New
-// methods are added here and to kEvalMethods.
+// SequenceLifter when `sequence`, tracking unless `track` is false). "ceres": the classical
+// reference lifter (handlift::CeresLifter, tools/ceres; warm-started in sequence mode). New methods
+// are added here and to kEvalMethods.
 inline const std::vector<std::string> kEvalMethods = {"fast", "ceres"};
 absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view name,
                                                            const HandProfile& profile,

@@ -181,7 +181,8 @@ int Run(const std::vector<std::string>& args) {
               dataset->c_str(), n, std::string(HandednessName(*hand)).c_str(), method->c_str(),
               !sequence ? "every frame alone"
               : track   ? "sequence (tracking, search on misfit and every 30th frame)"
-                        : "sequence (every frame searched, warm-started)", profile_note.c_str());
+                        : "sequence (every frame searched, warm-started)",
+              profile_note.c_str());
   if (!calibrate_2d) std::fputs(DescribeProfile(profile).c_str(), stdout);
 
   std::vector<Row> rows;
