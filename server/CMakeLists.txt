@@ -9,6 +9,7 @@ add_library(handlift_server_lib
   convert.cc
   log.cc
   metrics.cc
+  pose_pool.cc
   profile_store.cc
   server.cc
   service.cc

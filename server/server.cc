@@ -62,6 +62,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   s.env_.calibration_pool = s.calibration_pool_.get();
   s.env_.store = s.store_.get();
   s.env_.metrics = s.metrics_.get();
+  s.env_.pose_pool = &s.pose_pool_;
   s.env_.lift_options = options.lift_options;
   s.env_.test_lift_delay = options.test_lift_delay;
   s.registry_ = std::make_unique<SessionRegistry>(options.max_sessions, options.idle_timeout,

@@ -16,6 +16,7 @@
 #include "handlift/core/lifter.h"
 #include "server/log.h"
 #include "server/metrics.h"
+#include "server/pose_pool.h"
 #include "server/profile_store.h"
 #include "server/service.h"
 #include "server/session_registry.h"
@@ -79,6 +80,7 @@ class HandliftServer {
 
   const ServerOptions options_;
   std::unique_ptr<Metrics> metrics_;
+  PosePool pose_pool_{1024};  // before env_ and the sessions: outlives them
   std::unique_ptr<ProfileStore> store_;
   std::unique_ptr<WorkerPool> lift_pool_;
   std::unique_ptr<WorkerPool> calibration_pool_;

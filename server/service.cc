@@ -295,6 +295,10 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     if (finished_ || done_ || writing_) return op;
     if (!queue_.empty() && !broken_) {
       writing_ = true;
+      // The last reply written gives its Pose back for the next lift.
+      if (PosePool* pool = service_->env()->pose_pool; pool != nullptr && writing_msg_.has_pose()) {
+        pool->Put(std::unique_ptr<v1::Pose>(writing_msg_.release_pose()));
+      }
       // The message must live until OnWriteDone; queue_ may change meanwhile.
       writing_msg_ = std::move(queue_.front());
       queue_.pop_front();

@@ -238,7 +238,10 @@ void Session::Process(Work work) {
   out.set_server_receive_time_ns(frame.receive_time_ns);
   out.set_lift_time_us(static_cast<uint32_t>(std::min(lift_seconds * 1e6, 4.0e9)));
   if (result.ok()) {
-    LiftResultToProto(*result, out.mutable_pose());
+    std::unique_ptr<v1::Pose> pose =
+        env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
+    LiftResultToProto(*result, pose.get());
+    out.set_allocated_pose(pose.release());
   } else {
     ToFrameStatus(result.status(), out.mutable_status());
     // A failed frame says nothing about the next one's pose.

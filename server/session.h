@@ -30,6 +30,7 @@
 #include "handlift/core/lifter.h"
 #include "handlift/v1/handlift.pb.h"
 #include "server/metrics.h"
+#include "server/pose_pool.h"
 #include "server/profile_store.h"
 #include "server/worker_pool.h"
 
@@ -59,6 +60,7 @@ struct SessionEnv {
   WorkerPool* calibration_pool = nullptr;
   ProfileStore* store = nullptr;
   Metrics* metrics = nullptr;
+  PosePool* pose_pool = nullptr;  // replies' Poses; nullptr: allocated per reply
   LiftOptions lift_options;
   // Test hook: every lift sleeps this long first (makes in-flight frames
   // and newest-frame-wins observable). Zero in production.
