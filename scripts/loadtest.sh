@@ -17,7 +17,9 @@
 #   server/handlift-server and bench/handlift-loadgen; LOADTEST_OPEN_SESSIONS,
 #   LOADTEST_RATE, LOADTEST_OPEN_DURATION, LOADTEST_CLOSED_SESSIONS,
 #   LOADTEST_WINDOW, LOADTEST_CLOSED_DURATION, LOADTEST_WORKERS (server
-#   --workers, default 0 = one per core) override the scenario.
+#   --workers, default 0 = one per core) override the scenario;
+#   LOADTEST_SERVER_FLAGS adds flags to the service (not the echo) server,
+#   e.g. "--calibration-nice 0".
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
@@ -31,7 +33,7 @@ while (($#)); do
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
     --out) out=${2:?}; shift 2 ;;
-    -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,22p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -93,7 +95,8 @@ run_pair() {
     --json "$out/$name-echo.json" "$@" | tee "$out/$name-echo.txt"
   stop_server
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
-  start_server "$out/$name-service-server.log"
+  # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
+  start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
     --baseline "$out/$name-echo.json" --json "$out/$name-service.json" \
     --warmup-until-calibrated --warmup-max 120 "$@" | tee "$out/$name-service.txt"

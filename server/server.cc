@@ -38,6 +38,9 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   if (options.max_message_bytes < 1024) {
     return absl::InvalidArgumentError("--max-message-bytes: must be >= 1024");
   }
+  if (options.calibration_nice < 0 || options.calibration_nice > 19) {
+    return absl::InvalidArgumentError("--calibration-nice: must be in 0..19");
+  }
   if (options.lift_options.track_search_every < 0) {
     return absl::InvalidArgumentError("--track-search-every: must be >= 0");
   }
@@ -56,7 +59,8 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   if (workers <= 0) workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   s.lift_pool_ = std::make_unique<WorkerPool>("lift", workers);
   s.calibration_pool_ =
-      std::make_unique<WorkerPool>("calib", std::max(1, options.calibration_workers), /*nice=*/10);
+      std::make_unique<WorkerPool>("calib", std::max(1, options.calibration_workers),
+                                   options.calibration_nice);
   s.control_pool_ = std::make_unique<WorkerPool>("control", std::max(1, options.control_workers));
   s.env_.lift_pool = s.lift_pool_.get();
   s.env_.calibration_pool = s.calibration_pool_.get();

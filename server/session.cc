@@ -177,7 +177,12 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     out.set_seq(frame.seq);
     out.set_capture_time_ns(frame.capture_time_ns);
     out.set_server_receive_time_ns(frame.receive_time_ns);
-    EchoPoseToProto(frame.keypoints, camera_, out.mutable_pose());
+    // Its Pose from the pool, as a lifted reply's: the baseline pays what
+    // the service pays for the message.
+    std::unique_ptr<v1::Pose> pose =
+        env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
+    EchoPoseToProto(frame.keypoints, camera_, pose.get());
+    out.set_allocated_pose(pose.release());
     FillReplyState(&out);
     const int64_t send_ns = absl::GetCurrentTimeNanos();
     out.set_server_send_time_ns(send_ns);
