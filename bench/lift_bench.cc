@@ -73,6 +73,13 @@ void BM_LiftCold(benchmark::State& state) {
 }
 BENCHMARK(BM_LiftCold)->Arg(11)->Arg(21);
 
+// frames/s, and the fraction of lifts that were tracked (LiftOptions::track).
+void SetLiftCounters(benchmark::State& state, int64_t tracked) {
+  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
+  state.counters["tracked"] =
+      static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
+}
+
 void BM_LiftWarm(benchmark::State& state) {
   const Fixture& f = GetFixture();
   const auto& frames = state.range(0) == 11 ? f.frames11 : f.frames21;
@@ -95,9 +102,7 @@ void BM_LiftWarm(benchmark::State& state) {
       seq.Reset();  // the sequence does not loop smoothly
     }
   }
-  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
-  state.counters["tracked"] =
-      static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
+  SetLiftCounters(state, tracked);
 }
 // track 1: LiftOptions::track (the default); 0: every frame searched.
 BENCHMARK(BM_LiftWarm)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
@@ -159,9 +164,7 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
       }
     }
   }
-  state.counters["frames/s"] = benchmark::Counter(state.iterations(), benchmark::Counter::kIsRate);
-  state.counters["tracked"] =
-      static_cast<double>(tracked) / std::max<int64_t>(1, state.iterations());
+  SetLiftCounters(state, tracked);
 }
 BENCHMARK(BM_LiftWarmManyUsers)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
 

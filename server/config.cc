@@ -53,7 +53,7 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        "fit",
        &o->lift_options.track},
       {"track-search-every", Kind::kInt,
-       "track at most this many frames in a row, then search (0 = no limit)",
+       "search (not track) at least every this many frames (0 = no limit)",
        &o->lift_options.track_search_every},
       {"echo", Kind::kBool, "answer frames without lifting (latency baseline)", &o->echo},
       {"log-level", Kind::kLogLevel, "debug | info | warn | error | off", &o->log_level},

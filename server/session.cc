@@ -179,8 +179,7 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     out.set_server_receive_time_ns(frame.receive_time_ns);
     // Its Pose from the pool, as a lifted reply's: the baseline pays what
     // the service pays for the message.
-    std::unique_ptr<v1::Pose> pose =
-        env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
+    std::unique_ptr<v1::Pose> pose = NewPose();
     EchoPoseToProto(frame.keypoints, camera_, pose.get());
     out.set_allocated_pose(pose.release());
     FillReplyState(&out);
@@ -243,8 +242,7 @@ void Session::Process(Work work) {
   out.set_server_receive_time_ns(frame.receive_time_ns);
   out.set_lift_time_us(static_cast<uint32_t>(std::min(lift_seconds * 1e6, 4.0e9)));
   if (result.ok()) {
-    std::unique_ptr<v1::Pose> pose =
-        env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
+    std::unique_ptr<v1::Pose> pose = NewPose();
     LiftResultToProto(*result, pose.get());
     out.set_allocated_pose(pose.release());
   } else {

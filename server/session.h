@@ -146,6 +146,10 @@ class Session : public std::enable_shared_from_this<Session> {
     IncomingFrame frame;
   };
   void Process(Work work);
+  // A Pose for a reply: from the environment's pool if it has one.
+  std::unique_ptr<v1::Pose> NewPose() const {
+    return env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
+  }
   void RunCalibration();
   void FillReplyStateLocked(v1::PoseOut* out) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   v1::SessionState StateLocked() const ABSL_SHARED_LOCKS_REQUIRED(mu_);

@@ -154,12 +154,7 @@ class FrameSolver {
       }
       candidates.push_back(s);
     };
-    // With the tilt prior, the first pass only finds the candidates and the
-    // noise level, and the refit below converges them: a looser tolerance
-    // there saves iterations without changing the result.
-    const double first_tolerance = options_.tilt_prior > 0
-                                       ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
-                                       : options_.tolerance_px;
+    const double first_tolerance = FirstPassTolerance();
     if (previous_ != nullptr) {
       add(RefinePalm(previous_->hand_rotation, previous_->wrist, options_.max_iterations,
                      first_tolerance));
@@ -188,11 +183,7 @@ class FrameSolver {
       if (tilt_w_ > 0) {
         std::vector<PalmSolution> refit;
         refit.swap(candidates);
-        for (const PalmSolution& c : refit) {
-          PalmSolution again = RefinePalm(c.rotation, c.wrist, 4, options_.tolerance_px);
-          again.iterations += c.iterations;
-          add(again);
-        }
+        for (const PalmSolution& c : refit) add(RefitWithTilt(c));
       }
     }
 
@@ -264,13 +255,10 @@ class FrameSolver {
   // frame, not this frame's own estimate: a palm refined into a wrong basin
   // has a large residual, which would pass for noise and widen its own
   // gate. Otherwise (the hand jumped, a finger flicked into another basin)
-  // false, and the full search has to run. The
-  // search's candidates are all mirror flips and table basins of which, at
-  // 60 Hz, the previous frame's is almost always the one the search would
-  // pick: its temporal cost favours it (Solve()).
-  // The frame's pixel noise estimated by the last Solve() or Track().
-  double noise_px() const { return noise_px_; }
-
+  // false, and the full search has to run. The search's candidates are
+  // mirror flips and table basins of which, at 60 Hz, the previous frame's
+  // is almost always the one the search would pick: its temporal cost
+  // favours it (Solve()).
   bool Track(double stream_noise_px, HandSolution* out) {
     // Solve() after a refused track must start as it would have: from the
     // priors' initial weights, not this frame's (its first palm pass runs
@@ -283,19 +271,17 @@ class FrameSolver {
     return false;
   }
 
+  // The frame's pixel noise estimated by the last Solve() or Track().
+  double noise_px() const { return noise_px_; }
+
  private:
   bool TrackOrFalse(double stream_noise_px, HandSolution* out) {
-    const double first_tolerance = options_.tilt_prior > 0
-                                       ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
-                                       : options_.tolerance_px;
     PalmSolution palm = RefinePalm(previous_->hand_rotation, previous_->wrist,
-                                   options_.max_iterations, first_tolerance);
+                                   options_.max_iterations, FirstPassTolerance());
     if (!std::isfinite(palm.cost)) return false;
     SetNoiseWeights(palm.cost);
     if (tilt_w_ > 0) {
-      const int first = palm.iterations;
-      palm = RefinePalm(palm.rotation, palm.wrist, 4, options_.tolerance_px);
-      palm.iterations += first;
+      palm = RefitWithTilt(palm);
       if (!std::isfinite(palm.cost)) return false;
     }
     HandSolution s;
@@ -312,11 +298,10 @@ class FrameSolver {
     int count[kNumFingers + 1] = {0, 0, 0, 0, 0, 0};
     for (int j = 0; j < kNumJoints; ++j) {
       if (!JointInFit(j)) continue;
-      int group = kNumFingers;  // the palm
-      if (j >= kThumbMcp) {
-        const int finger = j <= kThumbTip ? kThumb : (j - 1) / 4;
-        if (j != BaseJoint(finger) || finger == kThumb) group = finger;
-      }
+      // A finger's MCP is the palm's, the thumb's is its chain's.
+      const int finger = FingerOfJoint(j);
+      const bool own = finger == kThumb || (finger > kThumb && j != BaseJoint(finger));
+      const int group = own ? finger : kNumFingers;
       sum[group] += obs_.w[j] * proj_.Residual(q[j], obs_.px[j]).squaredNorm();
       ++count[group];
     }
@@ -352,6 +337,22 @@ class FrameSolver {
   static constexpr int kTauParam = 6, kSpreadParam = 7;
   static constexpr int ChainParams(int f) { return kHandParams + 4 * f; }
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
+
+  // With the tilt prior, the first palm pass only finds the candidates and
+  // the noise level, and RefitWithTilt converges them: a looser tolerance
+  // there saves iterations without changing the result.
+  double FirstPassTolerance() const {
+    return options_.tilt_prior > 0 ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
+                                   : options_.tolerance_px;
+  }
+
+  // A first-pass palm refit with the tilt prior (weighed by SetNoiseWeights);
+  // its iterations count both passes.
+  PalmSolution RefitWithTilt(const PalmSolution& first) const {
+    PalmSolution again = RefinePalm(first.rotation, first.wrist, 4, options_.tolerance_px);
+    again.iterations += first.iterations;
+    return again;
+  }
 
   // The palm's residual (its cost without the tilt prior) tells the
   // frame's pixel noise, by its 2n - 6 degrees of freedom; the priors are
@@ -922,11 +923,8 @@ class FrameSolver {
         Eigen::Matrix<double, 2, kHandParams> jg;
         jg.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
         jg.middleCols<3>(3) = jq;
-        int finger = -1, k_in_chain = 0;
-        if (j >= kThumbMcp) {
-          finger = j <= kThumbTip ? kThumb : (j - 1) / 4;
-          k_in_chain = j - BaseJoint(finger);
-        }
+        const int finger = FingerOfJoint(j);
+        const int k_in_chain = finger >= 0 ? j - BaseJoint(finger) : 0;
         if (finger == kThumb) {
           jg.col(kTauParam) = jq * dq_tau[j];
           jg.col(kSpreadParam) = jq * dq_spread[j];

@@ -26,6 +26,15 @@ HandPose RandomPose(const HandProfile& p, std::mt19937& rng) {
   return pose;
 }
 
+TEST(JointsTest, FingerOfJointIsTheChainTheJointIsOn) {
+  EXPECT_EQ(FingerOfJoint(kWrist), -1);
+  EXPECT_EQ(FingerOfJoint(kThumbCmc), -1);
+  for (int f = 0; f < kNumFingers; ++f) {
+    EXPECT_EQ(FingerOfJoint(BaseJoint(f)), f);
+    for (int k = 1; k <= NumBones(f); ++k) EXPECT_EQ(FingerOfJoint(ChainJoint(f, k)), f);
+  }
+}
+
 TEST(HandProfileTest, DefaultAdultIsValid) {
   EXPECT_TRUE(HandProfile::DefaultAdult().Validate().ok());
   EXPECT_TRUE(HandProfile::DefaultAdult(Handedness::kLeft).Validate().ok());

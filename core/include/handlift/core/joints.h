@@ -58,6 +58,12 @@ constexpr int ChainJoint(int f, int k) { return BaseJoint(f) + k; }
 
 constexpr int TipJoint(int f) { return ChainJoint(f, NumBones(f)); }
 
+// The finger whose chain joint j is, from its BaseJoint to its tip; -1 for
+// the wrist and the thumb CMC.
+constexpr int FingerOfJoint(int j) {
+  return j < kThumbMcp ? -1 : j <= kThumbTip ? static_cast<int>(kThumb) : (j - 1) / 4;
+}
+
 // The paper's 11 input keypoints: wrist, thumb MCP, the four finger MCPs and
 // the five tips. Every lift needs at least these.
 inline constexpr std::array<int, 11> kRequiredJoints = {

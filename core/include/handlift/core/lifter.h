@@ -121,9 +121,9 @@ struct LiftOptions {
   // palm's residual on the last searched frame, as for the priors; at least
   // 0.1 px).
   double track_gate_sigmas = 5.0;
-  // SequenceLifter: at most this many frames in a row are tracked; the next
-  // runs the full search (warm-started), which can leave a basin tracking
-  // would keep. 0: no limit.
+  // SequenceLifter: at least every this many frames the full search runs
+  // (warm-started), which can leave a basin tracking would keep; so at most
+  // track_search_every - 1 frames in a row are tracked. 0: no limit.
   int track_search_every = 30;
   FingerTableOptions tables;
 };
