@@ -42,6 +42,7 @@ struct ServerOptions {
   bool echo = false;                                  // answer frames without lifting (baseline)
   LogLevel log_level = LogLevel::kInfo;
   absl::Duration test_lift_delay = absl::ZeroDuration();  // tests only
+  absl::Duration test_calibration_frame_delay = absl::ZeroDuration();  // tests only
   LiftOptions lift_options;
   CalibratorOptions calibrator_options;
 };

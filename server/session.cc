@@ -228,8 +228,11 @@ void Session::Process(Work work) {
     }
     // State as of the profile this frame is lifted with.
     FillReplyStateLocked(&out);
-    calibrate_this = calibrator_ != nullptr && !calibration_window_closed_ &&
-                     calibration_state_ == v1::CALIBRATION_STATE_CALIBRATING;
+    // (CALIBRATING implies a calibrator; the pointer itself belongs to the
+    // calibration task.) A draining or closed session's window can no
+    // longer close: its frames are not collected.
+    calibrate_this = calibration_state_ == v1::CALIBRATION_STATE_CALIBRATING &&
+                     !calibration_window_closed_ && !draining_ && !closed_;
   }
   if (env_->test_lift_delay > absl::ZeroDuration()) absl::SleepFor(env_->test_lift_delay);
 
@@ -328,26 +331,50 @@ void Session::Process(Work work) {
 }
 
 void Session::RunCalibration() {
-  // Feed what has been collected; Solve() once the window closed.
+  // Feed what has been collected, a frame at a time; Solve() once the
+  // window closed.
   while (true) {
-    std::deque<Keypoints2D> batch;
+    Keypoints2D kp;
+    int abandoned_after = -1;  // frames collected, if abandoned
     {
       absl::MutexLock lock(&mu_);
-      if (calibration_queue_.empty()) {
+      if ((draining_ || closed_) && !calibration_window_closed_ && !calibration_solving_) {
+        // The window can no longer close (frames are not collected any
+        // more), so no Solve() would come of the backlog: feeding it would
+        // only hold up the drain (at the pool's low priority, seconds on a
+        // busy machine). A window that had closed still finishes.
+        abandoned_after = calibration_fed_;
+        calibration_queue_.clear();
+        calibration_state_ = v1::CALIBRATION_STATE_TRACKING;
+        calibration_message_ = absl::StrCat(
+            "calibration abandoned (", draining_ ? "server shutting down" : "session closed",
+            ") before its window closed; tracking with the start profile");
+      } else if (calibration_queue_.empty()) {
         if (calibration_window_closed_ && !calibration_solving_ && calibrator_ != nullptr) {
           calibration_solving_ = true;
           break;
         }
         calibration_task_running_ = false;
         return;
+      } else {
+        kp = std::move(calibration_queue_.front());
+        calibration_queue_.pop_front();
       }
-      batch.swap(calibration_queue_);
     }
-    for (const Keypoints2D& kp : batch) {
-      // Rejected frames are the calibrator's business (counted in its
-      // progress); a non-finite frame cannot reach here (validated).
-      calibrator_->AddFrame(kp).IgnoreError();
+    if (abandoned_after >= 0) {
+      calibrator_.reset();
+      Log(LogLevel::kInfo, "calibration_abandoned",
+          {{"session", id_}, {"user", user_id_}, {"frames_collected", abandoned_after}});
+      absl::MutexLock lock(&mu_);
+      calibration_task_running_ = false;
+      return;
     }
+    if (env_->test_calibration_frame_delay > absl::ZeroDuration()) {
+      absl::SleepFor(env_->test_calibration_frame_delay);
+    }
+    // Rejected frames are the calibrator's business (counted in its
+    // progress); a non-finite frame cannot reach here (validated).
+    calibrator_->AddFrame(kp).IgnoreError();
   }
 
   const absl::Time t0 = absl::Now();

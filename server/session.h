@@ -65,6 +65,10 @@ struct SessionEnv {
   // Test hook: every lift sleeps this long first (makes in-flight frames
   // and newest-frame-wins observable). Zero in production.
   absl::Duration test_lift_delay = absl::ZeroDuration();
+  // Test hook: the calibration task sleeps this long before feeding each
+  // frame to the calibrator (makes a backlog of collected frames
+  // observable). Zero in production.
+  absl::Duration test_calibration_frame_delay = absl::ZeroDuration();
 };
 
 struct SessionParams {

@@ -32,8 +32,8 @@ double JointError(const v1::Pose& pose, const Joints3& truth) {
 
 class ServiceTest : public ::testing::Test {
  protected:
-  void Start(ServerOptions options = TestOptions()) {
-    ts_ = StartTestServer(options);
+  void Start(ServerOptions options = TestOptions(), std::unique_ptr<ProfileStore> store = nullptr) {
+    ts_ = StartTestServer(options, std::move(store));
     ASSERT_NE(ts_, nullptr);
   }
   v1::HandLift::Stub* stub() { return ts_->stub.get(); }
@@ -773,6 +773,80 @@ TEST_F(ServiceTest, ChaosManySessionsKeepTheirBooks) {
   const absl::Time t0 = absl::Now();
   ts_->server->Shutdown(absl::Seconds(5));
   EXPECT_LT(absl::Now() - t0, absl::Seconds(2));
+}
+
+// A calibration still collecting frames when the server drains (or its
+// session is closed) can never reach its Solve(): the drain must not wait
+// for its backlog to be fed to the calibrator (the calibration pool runs at
+// a low priority, so on a busy machine that took seconds), and nothing
+// partial may be stored.
+TEST_F(ServiceTest, DrainAndCloseAbandonACalibrationStillCollecting) {
+  ServerOptions options = TestOptions();
+  // Each collected frame takes 200 ms to feed: 40 frames are an 8 s backlog.
+  options.test_calibration_frame_delay = absl::Milliseconds(200);
+  auto store = NewMemoryProfileStore();
+  ProfileStore* const store_view = store.get();
+  Start(options, std::move(store));
+  SynthInput in = MakeSynthInput(141, 40);
+  std::vector<v1::OpenSessionResponse> sessions;
+  for (const char* user : {"erin", "frank"}) {
+    v1::OpenSessionResponse s =
+        MustOpen(stub(), OpenRequest(in, user, v1::CALIBRATION_MODE_AUTO, /*frames=*/1000));
+    StreamClient stream(stub(), s.session_id(), s.resume_token());
+    for (size_t i = 0; i < in.frames.size(); ++i) {
+      ASSERT_TRUE(stream.Write(in.frames[i]));
+      ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
+    }
+    stream.WritesDone();
+    ASSERT_TRUE(stream.Finish().ok());
+    v1::SessionInfo info;
+    ASSERT_TRUE(GetSession(stub(), s, &info).ok());
+    EXPECT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+    sessions.push_back(s);
+  }
+  // frank's session is closed by its client, erin's is drained.
+  grpc::ClientContext ctx;
+  v1::CloseSessionRequest close;
+  close.set_session_id(sessions[1].session_id());
+  close.set_resume_token(sessions[1].resume_token());
+  v1::CloseSessionResponse closed;
+  ASSERT_TRUE(stub()->CloseSession(&ctx, close, &closed).ok());
+
+  const absl::Time t0 = absl::Now();
+  ts_->server->Shutdown(absl::Seconds(30));
+  // Feeding the backlogs would take 10-16 s; abandoning them, one frame's
+  // feed (200 ms) plus the drain's own ~0.2 s.
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(3));
+  for (const char* user : {"erin", "frank"}) {
+    EXPECT_EQ(store_view->Get(user).status().code(), absl::StatusCode::kNotFound) << user;
+  }
+}
+
+// ...but a calibration whose window had closed finishes during the drain
+// and stores its profile.
+TEST_F(ServiceTest, DrainFinishesACalibrationWhoseWindowClosed) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  auto store = NewMemoryProfileStore();
+  ProfileStore* const store_view = store.get();
+  Start(options, std::move(store));
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s =
+      MustOpen(stub(), OpenRequest(in, "gina", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
+  StreamClient stream(stub(), s.session_id(), s.resume_token());
+  for (size_t i = 0; i < in.frames.size(); ++i) {
+    ASSERT_TRUE(stream.Write(in.frames[i]));
+    ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
+  }
+  stream.WritesDone();
+  ASSERT_TRUE(stream.Finish().ok());
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
+  ASSERT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
+      << "calibrated before the drain; the test needs a longer feed";
+  ts_->server->Shutdown(absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE));
+  absl::StatusOr<StoredProfile> stored = store_view->Get("gina");
+  EXPECT_TRUE(stored.ok()) << stored.status();
 }
 
 }  // namespace
