@@ -55,6 +55,10 @@ std::vector<Flag> Flags(ParsedConfig* c) {
       {"track-search-every", Kind::kInt,
        "search (not track) at least every this many frames (0 = no limit)",
        &o->lift_options.track_search_every},
+      {"lift-inline", Kind::kBool,
+       "lift a frame on the gRPC thread that read it when its session has none in flight "
+       "(false: every frame goes through the lift pool)",
+       &o->lift_inline},
       {"echo", Kind::kBool, "answer frames without lifting (latency baseline)", &o->echo},
       {"log-level", Kind::kLogLevel, "debug | info | warn | error | off", &o->log_level},
       {"test-lift-delay", Kind::kDuration, "TESTS ONLY: sleep this long before every lift",

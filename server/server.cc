@@ -68,6 +68,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   s.env_.pose_pool = &s.pose_pool_;
   s.env_.lift_options = options.lift_options;
   s.env_.test_lift_delay = options.test_lift_delay;
+  s.env_.lift_inline = options.lift_inline;
   s.env_.test_calibration_frame_delay = options.test_calibration_frame_delay;
   s.registry_ = std::make_unique<SessionRegistry>(options.max_sessions, options.idle_timeout,
                                                   s.metrics_.get());

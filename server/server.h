@@ -41,6 +41,8 @@ struct ServerOptions {
   absl::Duration keepalive_time = absl::Seconds(30);  // server pings idle connections
   bool echo = false;                                  // answer frames without lifting (baseline)
   LogLevel log_level = LogLevel::kInfo;
+  // Lift on the reactor thread when the session is idle (SessionEnv).
+  bool lift_inline = true;
   absl::Duration test_lift_delay = absl::ZeroDuration();  // tests only
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();  // tests only
   LiftOptions lift_options;

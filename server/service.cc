@@ -153,7 +153,14 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
       frame.receive_time_ns = receive_ns;
       frame.keypoints = *std::move(keypoints);
       AddOutstanding();
-      session->Submit(keep, std::move(frame));
+      if (session->Submit(keep, std::move(frame))) {
+        // Lifted here, after the read is re-armed: a frame arriving during
+        // the lift takes the session's newest-frame-wins slot instead of
+        // queueing behind it in gRPC.
+        StartRead(&request_);
+        session->LiftClaimed();
+        return;
+      }
     }
     StartRead(&request_);
   }

@@ -126,10 +126,11 @@ void Session::Reject(const std::shared_ptr<FrameSink>& sink, uint64_t seq, int64
   env_->metrics->FramesDropped(discarded);
 }
 
-void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame) {
+bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame) {
   Touch();
   absl::Status refuse;
   bool run_now = false;
+  bool claimed = false;
   std::optional<Work> replaced;
   {
     absl::MutexLock lock(&mu_);
@@ -150,6 +151,10 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
           ++frames_dropped_;
         }
         waiting_ = Work{sink, std::move(frame)};
+      } else if (env_->lift_inline) {
+        in_flight_ = true;
+        claimed_ = Work{sink, std::move(frame)};
+        claimed = true;
       } else {
         in_flight_ = true;
         run_now = true;
@@ -167,7 +172,7 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     out.set_server_send_time_ns(absl::GetCurrentTimeNanos());
     env_->metrics->FrameFailed(refuse.code());
     sink->Send(std::move(out));
-    return;
+    return false;
   }
   env_->metrics->FrameReceived();
   if (echo_) {
@@ -192,7 +197,7 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
       frames_dropped_ += discarded;
     }
     env_->metrics->FramesDropped(discarded);
-    return;
+    return false;
   }
   if (replaced) {
     env_->metrics->FramesDropped(1);
@@ -212,6 +217,17 @@ void Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
       sink->Dropped();
     }
   }
+  return claimed;
+}
+
+void Session::LiftClaimed() {
+  std::optional<Work> work;
+  {
+    absl::MutexLock lock(&mu_);
+    work = std::move(claimed_);
+    claimed_.reset();
+  }
+  if (work) Process(*std::move(work));
 }
 
 void Session::Process(Work work) {

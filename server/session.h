@@ -4,11 +4,14 @@
 // from the stream attached to it (a FrameSink), replies go back to it.
 //
 // Threading: Submit() is called from gRPC reactor threads and returns at
-// once. At most one frame per session is lifted at a time, on the lift pool;
-// a frame arriving meanwhile waits in a slot of depth one, and a newer one
-// replaces it (a drop, counted and reported). Calibration frames are fed to
-// the calibrator, and Solve() runs, on the low-priority calibration pool,
-// one task per session at a time. Every public method is thread-safe.
+// once. At most one frame per session is lifted at a time: on the calling
+// reactor thread when the session was idle and inline lifts are on (the
+// default; see LiftClaimed()), else on the lift pool. A frame arriving while
+// one is in flight waits in a slot of depth one, and a newer one replaces it
+// (a drop, counted and reported); the waiting frame is lifted on the pool.
+// Calibration frames are fed to the calibrator, and Solve() runs, on the
+// low-priority calibration pool, one task per session at a time. Every
+// public method is thread-safe.
 #ifndef HANDLIFT_SERVER_SESSION_H_
 #define HANDLIFT_SERVER_SESSION_H_
 
@@ -69,6 +72,11 @@ struct SessionEnv {
   // frame to the calibrator (makes a backlog of collected frames
   // observable). Zero in production.
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();
+  // Lift a frame on the reactor thread that received it when its session
+  // has none in flight, rather than handing it to the lift pool: saves the
+  // two thread hand-offs per frame (13 us of server CPU per frame in the
+  // closed-loop load test, docs/performance.md).
+  bool lift_inline = true;
 };
 
 struct SessionParams {
@@ -119,8 +127,14 @@ class Session : public std::enable_shared_from_this<Session> {
 
   // Queues a frame from `sink` (newest-frame-wins). A sink that is no longer
   // the session's stream, or a draining/closed session, gets the frame
-  // answered with an error status instead.
-  void Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame);
+  // answered with an error status instead. Returns true if the frame was
+  // claimed for the caller's thread (inline lifts on, session idle): the
+  // caller must then call LiftClaimed(), and should re-arm its read first so
+  // frames arriving during the lift take the newest-frame-wins slot.
+  [[nodiscard]] bool Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame);
+  // Lifts and answers the frame the last Submit() that returned true
+  // claimed, on the calling thread.
+  void LiftClaimed();
   // Answers a frame that failed validation, with the session's state.
   void Reject(const std::shared_ptr<FrameSink>& sink, uint64_t seq, int64_t capture_time_ns,
               int64_t receive_time_ns, const absl::Status& status);
@@ -187,6 +201,7 @@ class Session : public std::enable_shared_from_this<Session> {
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
   std::optional<Work> waiting_ ABSL_GUARDED_BY(mu_);
+  std::optional<Work> claimed_ ABSL_GUARDED_BY(mu_);  // for LiftClaimed()
 
   std::shared_ptr<const HandProfile> profile_ ABSL_GUARDED_BY(mu_);
   v1::ProfileSource profile_source_ ABSL_GUARDED_BY(mu_);

@@ -322,8 +322,17 @@ TEST_F(ServiceTest, ABadStreamNumberIsRefusedByName) {
   EXPECT_THAT(s.error_message(), HasSubstr("'two'"));
 }
 
-TEST_F(ServiceTest, NewestFrameWinsUnderAFloodingClient) {
+// The same behaviour whether an idle session's frame is lifted on the gRPC
+// thread that read it (param true, the default) or on the lift pool.
+class LiftModeTest : public ServiceTest, public ::testing::WithParamInterface<bool> {};
+INSTANTIATE_TEST_SUITE_P(InlineOrPool, LiftModeTest, ::testing::Bool(),
+                         [](const ::testing::TestParamInfo<bool>& info) {
+                           return std::string(info.param ? "Inline" : "Pool");
+                         });
+
+TEST_P(LiftModeTest, NewestFrameWinsUnderAFloodingClient) {
   ServerOptions options = TestOptions();
+  options.lift_inline = GetParam();
   options.test_lift_delay = absl::Milliseconds(20);  // the session lifts ~50 frames/s
   Start(options);
   SynthInput in = MakeSynthInput(41, 100);
@@ -686,10 +695,14 @@ namespace {
 
 // Many sessions at once, each stream flooding, cancelled, half-closed or
 // taken over at random, with malformed frames mixed in and calibrations
-// running: every session's books must balance (each frame received is
-// lifted, failed or dropped), and the drain must still be quick.
-TEST_F(ServiceTest, ChaosManySessionsKeepTheirBooks) {
+// collecting: every session's books must balance (each frame received is
+// lifted, failed or dropped), and the drain must still be quick. (The
+// calibration windows are too long to close here, so the drain abandons
+// them; a drain that finishes a solve is DrainFinishesACalibrationWhose-
+// WindowClosed's, and a solve takes seconds under ASan.)
+TEST_P(LiftModeTest, ChaosManySessionsKeepTheirBooks) {
   ServerOptions options = TestOptions();
+  options.lift_inline = GetParam();
   options.test_lift_delay = absl::Microseconds(300);
   options.max_write_queue = 100000;  // no reply discards: exact books
   Start(options);
@@ -697,7 +710,7 @@ TEST_F(ServiceTest, ChaosManySessionsKeepTheirBooks) {
   constexpr int kSessions = 8;
   std::vector<v1::OpenSessionResponse> sessions;
   for (int k = 0; k < kSessions; ++k) {
-    sessions.push_back(MustOpen(stub(), OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, 25)));
+    sessions.push_back(MustOpen(stub(), OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, 10000)));
   }
   std::atomic<int> bad_status{0};
   std::vector<std::thread> threads;
