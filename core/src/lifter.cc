@@ -247,12 +247,12 @@ class FrameSolver {
     return best;
   }
 
-  // Tracking (LiftOptions::track): the previous frame's pose, its palm
-  // refitted and then every joint refined together, is the answer when it
+  // Tracking (LiftOptions::track): the previous frame's pose, every joint
+  // (palm included) refined together from it, is the answer when it
   // fits this frame as well as the stream's noise allows: every finger's
   // and the palm's RMS re-projection within track_gate_sigmas times
   // `stream_noise_px`. That is the noise a search estimated on a recent
-  // frame, not this frame's own estimate: a palm refined into a wrong basin
+  // frame, not this frame's own estimate: a pose refined into a wrong basin
   // has a large residual, which would pass for noise and widen its own
   // gate. Otherwise (the hand jumped, a finger flicked into another basin)
   // false, and the full search has to run. The search's candidates are
@@ -276,19 +276,16 @@ class FrameSolver {
 
  private:
   bool TrackOrFalse(double stream_noise_px, HandSolution* out) {
-    PalmSolution palm = RefinePalm(previous_->hand_rotation, previous_->wrist,
-                                   options_.max_iterations, FirstPassTolerance());
-    if (!std::isfinite(palm.cost)) return false;
-    SetNoiseWeights(palm.cost);
-    if (tilt_w_ > 0) {
-      palm = RefitWithTilt(palm);
-      if (!std::isfinite(palm.cost)) return false;
-    }
+    // No palm pass first: the joint refinement moves R_hand and the wrist
+    // with everything else, and from the previous pose it converges to the
+    // same basin. (Refitting the palm first cost a third of a tracked lift,
+    // and on noisy STB sequences was less accurate unaligned: a palm fitted
+    // to its 6 points alone follows their noise, docs/accuracy.md.) The
+    // priors are weighed by the stream's noise instead of the palm's
+    // residual.
+    SetNoiseWeightsFromSigma(std::clamp(stream_noise_px, kMinNoisePx, kMaxNoisePx));
     HandSolution s;
     s.pose = *previous_;
-    s.pose.hand_rotation = palm.rotation;
-    s.pose.wrist = palm.wrist;
-    s.iterations = palm.iterations;
     RefineJointly(&s);
     if (!std::isfinite(s.cost)) return false;
     // The gate, per group of joints: the palm's (wrist, MCPs, thumb CMC)
@@ -361,7 +358,10 @@ class FrameSolver {
     const Eigen::Vector3d* pts[6];
     int joints[6];
     const int dof = 2 * PalmPoints(pts, joints) - 6;
-    const double sigma = std::clamp(std::sqrt(palm_cost / dof), kMinNoisePx, kMaxNoisePx);
+    return SetNoiseWeightsFromSigma(
+        std::clamp(std::sqrt(palm_cost / dof), kMinNoisePx, kMaxNoisePx));
+  }
+  double SetNoiseWeightsFromSigma(double sigma) {
     prior_w_ = std::pow(options_.prior_px * sigma, 2);
     tilt_w_ = options_.tilt_prior * sigma;
     noise_px_ = sigma;

@@ -137,7 +137,8 @@ struct LiftResult {
   int iterations = 0;
   double residual_px = 0;  // RMS reprojection error over the used joints
   // The frame's pixel noise as estimated from the palm's residual (clamped
-  // to [0.1, 10]); it weighs the priors.
+  // to [0.1, 10]); it weighs the priors. A tracked frame (kTracked) reports
+  // the stream's noise it was tracked with.
   double noise_px = 0;
   uint32_t flags = 0;      // LiftFlag bits
 };
