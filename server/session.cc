@@ -362,6 +362,7 @@ void Session::RunCalibration() {
         abandoned_after = calibration_fed_;
         calibration_queue_.clear();
         calibration_state_ = v1::CALIBRATION_STATE_TRACKING;
+        calibration_progress_ = 1.0f;  // as after a failed solve: nothing more to come
         calibration_message_ = absl::StrCat(
             "calibration abandoned (", draining_ ? "server shutting down" : "session closed",
             ") before its window closed; tracking with the start profile");
