@@ -154,7 +154,12 @@ class FrameSolver {
       }
       candidates.push_back(s);
     };
-    const double first_tolerance = FirstPassTolerance();
+    // With the tilt prior, the first pass only finds the candidates and the
+    // noise level, and the refit below converges them: a looser tolerance
+    // there saves iterations without changing the result.
+    const double first_tolerance = options_.tilt_prior > 0
+                                       ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
+                                       : options_.tolerance_px;
     if (previous_ != nullptr) {
       add(RefinePalm(previous_->hand_rotation, previous_->wrist, options_.max_iterations,
                      first_tolerance));
@@ -183,7 +188,11 @@ class FrameSolver {
       if (tilt_w_ > 0) {
         std::vector<PalmSolution> refit;
         refit.swap(candidates);
-        for (const PalmSolution& c : refit) add(RefitWithTilt(c));
+        for (const PalmSolution& c : refit) {
+          PalmSolution again = RefinePalm(c.rotation, c.wrist, 4, options_.tolerance_px);
+          again.iterations += c.iterations;
+          add(again);
+        }
       }
     }
 
@@ -334,22 +343,6 @@ class FrameSolver {
   static constexpr int kTauParam = 6, kSpreadParam = 7;
   static constexpr int ChainParams(int f) { return kHandParams + 4 * f; }
   static constexpr uint32_t kAmbiguityMask = 0xffffu;
-
-  // With the tilt prior, the first palm pass only finds the candidates and
-  // the noise level, and RefitWithTilt converges them: a looser tolerance
-  // there saves iterations without changing the result.
-  double FirstPassTolerance() const {
-    return options_.tilt_prior > 0 ? std::max(options_.tolerance_px, kFirstPassTolerancePx)
-                                   : options_.tolerance_px;
-  }
-
-  // A first-pass palm refit with the tilt prior (weighed by SetNoiseWeights);
-  // its iterations count both passes.
-  PalmSolution RefitWithTilt(const PalmSolution& first) const {
-    PalmSolution again = RefinePalm(first.rotation, first.wrist, 4, options_.tolerance_px);
-    again.iterations += first.iterations;
-    return again;
-  }
 
   // The palm's residual (its cost without the tilt prior) tells the
   // frame's pixel noise, by its 2n - 6 degrees of freedom; the priors are
