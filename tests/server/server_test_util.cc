@@ -185,6 +185,16 @@ bool StreamClient::WaitForCount(size_t n, absl::Duration timeout) {
   return WaitUntil([n](const std::vector<v1::PoseOut>& r) { return r.size() >= n; }, timeout);
 }
 
+::testing::AssertionResult StreamPaced(StreamClient& stream, const std::vector<v1::FrameIn>& frames,
+                                       size_t count) {
+  for (size_t i = 0; i < count; ++i) {
+    if (!stream.Write(frames[i])) return ::testing::AssertionFailure() << "write of frame " << i;
+    if (!stream.WaitForCount(i + 1))
+      return ::testing::AssertionFailure() << "no reply to frame " << i;
+  }
+  return ::testing::AssertionSuccess();
+}
+
 bool StreamUntilTracking(StreamClient& stream, const std::vector<v1::FrameIn>& frames,
                          absl::Duration timeout) {
   auto tracking = [](const std::vector<v1::PoseOut>& r) {

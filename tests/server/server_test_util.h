@@ -12,6 +12,7 @@
 #include <vector>
 
 #include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
 
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
@@ -98,6 +99,12 @@ class StreamClient {
   bool finished_ = false;
   grpc::Status status_;
 };
+
+// Writes the first `count` of `frames` in order, each once the previous one
+// was answered (paced like a camera, so newest-frame-wins drops nothing).
+// Fails naming the frame whose write or reply did not come.
+::testing::AssertionResult StreamPaced(StreamClient& stream, const std::vector<v1::FrameIn>& frames,
+                                       size_t count);
 
 // Writes `frames` round and round, one at a time (each reply waited for up
 // to 50 ms, as a live client would pace), until the newest reply is

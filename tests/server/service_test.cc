@@ -32,9 +32,18 @@ double JointError(const v1::Pose& pose, const Joints3& truth) {
 
 class ServiceTest : public ::testing::Test {
  protected:
-  void Start(ServerOptions options = TestOptions(), std::unique_ptr<ProfileStore> store = nullptr) {
-    ts_ = StartTestServer(options, std::move(store));
+  void Start(ServerOptions options = TestOptions()) {
+    ts_ = StartTestServer(options);
     ASSERT_NE(ts_, nullptr);
+  }
+  // Start() with a memory store the test can read after the server's
+  // shutdown (the server owns it; it lives as long as ts_).
+  ProfileStore* StartWithMemoryStore(const ServerOptions& options) {
+    auto store = NewMemoryProfileStore();
+    ProfileStore* const view = store.get();
+    ts_ = StartTestServer(options, std::move(store));
+    EXPECT_NE(ts_, nullptr);
+    return view;
   }
   v1::HandLift::Stub* stub() { return ts_->stub.get(); }
   std::unique_ptr<TestServer> ts_;
@@ -61,11 +70,7 @@ TEST_F(ServiceTest, SessionLifecycle) {
   EXPECT_EQ(exact.profile_source(), v1::PROFILE_SOURCE_EXPLICIT);
   {
     StreamClient stream(stub(), exact.session_id(), exact.resume_token());
-    // Paced like a camera would, so newest-frame-wins has nothing to drop.
-    for (size_t i = 0; i < in.frames.size(); ++i) {
-      ASSERT_TRUE(stream.Write(in.frames[i]));
-      ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
-    }
+    ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
     ASSERT_TRUE(WaitForSession(stub(), exact, [](const v1::SessionInfo& i) {
       return i.state() == v1::SESSION_STATE_TRACKING;
     }));
@@ -200,10 +205,7 @@ TEST_F(ServiceTest, ResumeAfterKilledConnection) {
   EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
   {
     StreamClient stream(stub(), open.session_id(), open.resume_token());
-    for (int i = 0; i < 20; ++i) {
-      ASSERT_TRUE(stream.Write(in.frames[i]));
-      ASSERT_TRUE(stream.WaitForCount(i + 1));
-    }
+    ASSERT_TRUE(StreamPaced(stream, in.frames, 20));
     stream.Cancel();  // the connection dies mid-stream
     EXPECT_EQ(stream.Finish().error_code(), grpc::StatusCode::CANCELLED);
   }
@@ -797,19 +799,15 @@ TEST_F(ServiceTest, DrainAndCloseAbandonACalibrationStillCollecting) {
   ServerOptions options = TestOptions();
   // Each collected frame takes 200 ms to feed: 40 frames are an 8 s backlog.
   options.test_calibration_frame_delay = absl::Milliseconds(200);
-  auto store = NewMemoryProfileStore();
-  ProfileStore* const store_view = store.get();
-  Start(options, std::move(store));
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
   SynthInput in = MakeSynthInput(141, 40);
   std::vector<v1::OpenSessionResponse> sessions;
   for (const char* user : {"erin", "frank"}) {
     v1::OpenSessionResponse s =
         MustOpen(stub(), OpenRequest(in, user, v1::CALIBRATION_MODE_AUTO, /*frames=*/1000));
     StreamClient stream(stub(), s.session_id(), s.resume_token());
-    for (size_t i = 0; i < in.frames.size(); ++i) {
-      ASSERT_TRUE(stream.Write(in.frames[i]));
-      ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
-    }
+    ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
     stream.WritesDone();
     ASSERT_TRUE(stream.Finish().ok());
     v1::SessionInfo info;
@@ -840,17 +838,13 @@ TEST_F(ServiceTest, DrainAndCloseAbandonACalibrationStillCollecting) {
 TEST_F(ServiceTest, DrainFinishesACalibrationWhoseWindowClosed) {
   ServerOptions options = TestOptions();
   options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
-  auto store = NewMemoryProfileStore();
-  ProfileStore* const store_view = store.get();
-  Start(options, std::move(store));
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
   SynthInput in = MakeSynthInput(21, 60);
   v1::OpenSessionResponse s =
       MustOpen(stub(), OpenRequest(in, "gina", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
   StreamClient stream(stub(), s.session_id(), s.resume_token());
-  for (size_t i = 0; i < in.frames.size(); ++i) {
-    ASSERT_TRUE(stream.Write(in.frames[i]));
-    ASSERT_TRUE(stream.WaitForCount(i + 1)) << "no reply to frame " << i;
-  }
+  ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
   stream.WritesDone();
   ASSERT_TRUE(stream.Finish().ok());
   v1::SessionInfo info;
