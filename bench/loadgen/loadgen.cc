@@ -120,6 +120,10 @@ struct RunState {
   std::map<std::string, int64_t> errors ABSL_GUARDED_BY(mu);
   int64_t window_sent ABSL_GUARDED_BY(mu) = 0;
   int64_t window_ok ABSL_GUARDED_BY(mu) = 0;
+  // Of window_ok: replies lifted by tracking (POSE_FLAG_TRACKED), and those
+  // lifted with the start profile (calibration not done yet).
+  int64_t window_ok_tracked ABSL_GUARDED_BY(mu) = 0;
+  int64_t window_ok_start_profile ABSL_GUARDED_BY(mu) = 0;
   uint32_t max_lift_time_us ABSL_GUARDED_BY(mu) = 0;
 
   bool Measured(int64_t sched_ns) const {
@@ -284,7 +288,13 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
         run_->rtt.Record(recv_ns - sent_ns);
         run_->rtt_scheduled.Record(recv_ns - sched_ns);
         run_->server_time.Record(r.server_send_time_ns() - r.server_receive_time_ns());
-        if (code == 0) ++run_->window_ok;
+        if (code == 0) {
+          ++run_->window_ok;
+          if (r.has_pose() && (r.pose().flags() & v1::POSE_FLAG_TRACKED) != 0) {
+            ++run_->window_ok_tracked;
+          }
+          if (r.profile_source() == v1::PROFILE_SOURCE_DEFAULT) ++run_->window_ok_start_profile;
+        }
       } else if (sched_ns < run_->measure_start_ns.load(std::memory_order_relaxed)) {
         run_->warmup_rtt.Record(recv_ns - sent_ns);
       }
@@ -642,6 +652,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     for (const auto& [k, v] : run.errors) report.total_errors += v;
     report.window_sent = run.window_sent;
     report.window_answered_ok = run.window_ok;
+    report.window_ok_tracked = run.window_ok_tracked;
+    report.window_ok_start_profile = run.window_ok_start_profile;
     report.rtt = LatencySummary::Of(run.rtt);
     report.rtt_scheduled = LatencySummary::Of(run.rtt_scheduled);
     report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);

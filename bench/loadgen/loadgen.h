@@ -83,6 +83,11 @@ struct LoadReport {
   int64_t frames_answered = 0;    // whole run, any status
   int64_t window_sent = 0;        // scheduled inside the measured window
   int64_t window_answered_ok = 0;
+  // Of those: lifted by tracking the previous pose (POSE_FLAG_TRACKED; the
+  // cheap path), and lifted with the default start profile because the
+  // session had not calibrated yet. Both explain a service's cost per frame.
+  int64_t window_ok_tracked = 0;
+  int64_t window_ok_start_profile = 0;
   double offered_fps = 0;         // window_sent / window
   double achieved_fps = 0;        // window_answered_ok / window
   // Frames without a reply, inferred from the reply sequence numbers

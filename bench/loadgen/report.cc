@@ -99,6 +99,14 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
                         r.frames_sent, r.frames_answered, r.frames_skipped_by_server,
                         r.frames_dropped_reported, r.frames_unanswered_at_end,
                         r.client_queue_dropped);
+  if (r.window_answered_ok > 0 && r.server_mode != "echo") {
+    const double n = static_cast<double>(r.window_answered_ok);
+    absl::StrAppendFormat(&s,
+                          "  lifts (measured window): %.1f%% tracked, %.1f%% with the default "
+                          "start profile (not calibrated yet)\n",
+                          100.0 * static_cast<double>(r.window_ok_tracked) / n,
+                          100.0 * static_cast<double>(r.window_ok_start_profile) / n);
+  }
   absl::StrAppendFormat(&s, "  errors: %d", r.total_errors);
   for (const auto& [k, v] : r.errors) absl::StrAppendFormat(&s, "  %s=%d", k, v);
   s += "\n";
@@ -168,6 +176,8 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                  {"answered", r.frames_answered},
                  {"window_sent", r.window_sent},
                  {"window_answered_ok", r.window_answered_ok},
+                 {"window_ok_tracked", r.window_ok_tracked},
+                 {"window_ok_start_profile", r.window_ok_start_profile},
                  {"dropped_newest_frame_wins", r.frames_skipped_by_server},
                  {"dropped_server_reported", r.frames_dropped_reported},
                  {"unanswered_at_end", r.frames_unanswered_at_end},

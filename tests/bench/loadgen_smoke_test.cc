@@ -118,6 +118,11 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_NEAR(r->offered_fps, 120, 15);
   EXPECT_GT(r->achieved_fps, 0.9 * r->offered_fps);
   EXPECT_EQ(r->frames_unanswered_at_end, 0);
+  // Every session had calibrated before the window, and smooth synthetic
+  // motion at 1 px noise is mostly tracked.
+  EXPECT_EQ(r->window_ok_start_profile, 0);
+  EXPECT_GT(r->window_ok_tracked, r->window_answered_ok / 2);
+  EXPECT_LE(r->window_ok_tracked, r->window_answered_ok);
   EXPECT_GT(r->rtt.count, 150);
   EXPECT_GT(r->rtt.p50_ms, 0);
   EXPECT_LE(r->rtt.p50_ms, r->rtt.p99_ms);
@@ -149,6 +154,7 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
   EXPECT_EQ(e->total_errors, 0);
   EXPECT_EQ(e->server_mode, "echo");
   EXPECT_EQ(e->sessions_calibrating, 0);
+  EXPECT_EQ(e->window_ok_tracked, 0);  // nothing is lifted
   EXPECT_GT(e->achieved_fps, 200);  // far above any open-loop rate here
   const std::string with_ratio = HumanSummary(*e, &*e);
   EXPECT_NE(with_ratio.find("throughput 1.000x"), std::string::npos) << with_ratio;
