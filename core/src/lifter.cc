@@ -760,62 +760,81 @@ class FrameSolver {
     return options_.use_all_joints;
   }
 
+  // The joint problem's normal equations, kept in the block-arrow form
+  // SolveBlockArrow uses: the 8 hand-wide parameters (palm 0..5, thumb
+  // 6..7) couple to everything, each chain's 4 only to them. The dense
+  // 28 x 28 matrix would be two thirds zeros.
+  struct ArrowSystem {
+    Eigen::Matrix<double, kHandParams, kHandParams> hand;         // H_GG
+    Eigen::Matrix4d chain[kNumFingers];                           // H_bb
+    Eigen::Matrix<double, 4, kHandParams> coupling[kNumFingers];  // H_bG
+    Eigen::Matrix<double, kJointParams, 1> g;
+  };
+
   // The active set of the bounds: an angle at a limit whose gradient
   // pushes it outward is held there for this step (its row and column
   // taken out of the normal equations). Clamping the full step instead
   // would take a step the quadratic model did not predict, and the
   // Levenberg-Marquardt test would reject it.
-  void FreezeAtBounds(const HandPose& pose, Eigen::Matrix<double, kJointParams, kJointParams>* h,
-                      Eigen::Matrix<double, kJointParams, 1>* g) const {
+  void FreezeAtBounds(const HandPose& pose, ArrowSystem* a) const {
     const ModelLimits& l = profile_.limits;
-    auto freeze_if = [&](int k, double v, double lo, double hi) {
-      const double gk = (*g)(k);
-      if ((v <= lo && gk > 0) || (v >= hi && gk < 0)) {
-        h->row(k).setZero();
-        h->col(k).setZero();
-        (*h)(k, k) = 1;
-        (*g)(k) = 0;
-      }
+    auto outward = [a](int k, double v, double lo, double hi) {
+      const double gk = a->g(k);
+      return (v <= lo && gk > 0) || (v >= hi && gk < 0);
     };
-    freeze_if(kTauParam, pose.thumb_tau, l.tau_min, l.tau_max);
-    freeze_if(kSpreadParam, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max);
+    for (const auto& [k, v, lo, hi] :
+         {std::tuple{kTauParam, pose.thumb_tau, l.tau_min, l.tau_max},
+          std::tuple{kSpreadParam, pose.thumb_spread, l.thumb_spread_min, l.thumb_spread_max}}) {
+      if (!outward(k, v, lo, hi)) continue;
+      a->hand.row(k).setZero();
+      a->hand.col(k).setZero();
+      a->hand(k, k) = 1;
+      for (int f = 0; f < kNumFingers; ++f) a->coupling[f].col(k).setZero();
+      a->g(k) = 0;
+    }
     for (int f = 0; f < kNumFingers; ++f) {
       const int o = ChainParams(f);
-      freeze_if(o, pose.gamma[f], l.gamma_min, l.gamma_max);
+      auto freeze = [a, f, o](int i) {
+        a->chain[f].row(i).setZero();
+        a->chain[f].col(i).setZero();
+        a->chain[f](i, i) = 1;
+        a->coupling[f].row(i).setZero();
+        a->g(o + i) = 0;
+      };
+      if (outward(o, pose.gamma[f], l.gamma_min, l.gamma_max)) freeze(0);
       for (int k = 0; k < NumBones(f); ++k) {
-        freeze_if(o + 1 + k, pose.theta[f][k], l.theta_min[f][k], l.theta_max[f][k]);
+        if (outward(o + 1 + k, pose.theta[f][k], l.theta_min[f][k], l.theta_max[f][k])) {
+          freeze(1 + k);
+        }
       }
     }
   }
 
-  // Solves (H + mu diag(H)) x = -g for the joint problem's block-arrow H:
-  // the 8 hand-wide parameters couple to everything, each chain's 4 only to
-  // them. With each chain block factorised as L L^T, X = L^-1 H_bG makes the
-  // Schur complement H_GG - X^T X: five 4 x 4 factorisations and one 8 x 8
-  // instead of a dense 28 x 28 one. NaN if a block is not positive definite.
-  static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(
-      const Eigen::Matrix<double, kJointParams, kJointParams>& h,
-      const Eigen::Matrix<double, kJointParams, 1>& g, double mu) {
+  // Solves (H + mu diag(H)) x = -g for the block-arrow H. With each chain
+  // block factorised as L L^T, X = L^-1 H_bG makes the Schur complement
+  // H_GG - X^T X: five 4 x 4 factorisations and one 8 x 8 instead of a
+  // dense 28 x 28 one. NaN if a block is not positive definite.
+  static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(const ArrowSystem& a, double mu) {
     constexpr int kG = kHandParams;
     Eigen::Matrix<double, kJointParams, 1> x;
     auto damp = [mu](auto* m) { m->diagonal() += mu * (m->diagonal().array() + 1e-12).matrix(); };
-    Eigen::Matrix<double, kG, kG> schur = h.topLeftCorner<kG, kG>();
+    Eigen::Matrix<double, kG, kG> schur = a.hand;
     damp(&schur);
-    Eigen::Matrix<double, kG, 1> rhs = g.head<kG>();
+    Eigen::Matrix<double, kG, 1> rhs = a.g.head<kG>();
     internal::SmallCholesky<4> chol[kNumFingers];
     Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
     Eigen::Vector4d y[kNumFingers];                  // L^-1 g_b
     for (int f = 0; f < kNumFingers; ++f) {
       const int o = ChainParams(f);
-      Eigen::Matrix4d hbb = h.block<4, 4>(o, o);
+      Eigen::Matrix4d hbb = a.chain[f];
       damp(&hbb);
       if (!chol[f].Factor(hbb)) {
         x.setConstant(std::numeric_limits<double>::quiet_NaN());
         return x;
       }
-      x_bg[f] = h.block<4, kG>(o, 0);
+      x_bg[f] = a.coupling[f];
       chol[f].SolveLower<kG>(&x_bg[f]);
-      y[f] = g.segment<4>(o);
+      y[f] = a.g.segment<4>(o);
       chol[f].SolveLower<1>(&y[f]);
       schur -= x_bg[f].transpose().lazyProduct(x_bg[f]);
       rhs -= x_bg[f].transpose().lazyProduct(y[f]);
@@ -860,10 +879,10 @@ class FrameSolver {
     HandPose pose = sol->pose;
     Joints3 q;  // the joints of `pose`
     double cost = TotalCost(pose, nullptr, nullptr, &q);
+    std::array<double, kNumJoints> sqrt_w;
+    for (int j = 0; j < kNumJoints; ++j) sqrt_w[j] = std::sqrt(std::max(0.0, obs_.w[j]));
     double mu = 1e-3;
     for (int it = 0; it < options_.max_iterations; ++it) {
-      Eigen::Matrix<double, kN, kN> h = Eigen::Matrix<double, kN, kN>::Zero();
-      Eigen::Matrix<double, kN, 1> g = Eigen::Matrix<double, kN, 1>::Zero();
       // Thumb angles move x1 and the thumb chain: numeric derivatives.
       Joints3 dq_tau, dq_spread;
       {
@@ -905,75 +924,90 @@ class FrameSolver {
           d.dl[l] = c.bones[l] * (-sc.sin * v + sc.cos * c.normal);
         }
       }
+      // The whole Jacobian, rows scaled by sqrt(w) (joints out of the fit
+      // are zero rows): hand-wide columns for every joint, and each
+      // chain's 4 columns for its own joints after the base, whose rows
+      // are contiguous. The normal equations are then a few small dense
+      // products rather than 21 rank-2 updates of a 28 x 28 matrix.
+      Eigen::Matrix<double, 2 * kNumJoints, kHandParams> jg;
+      Eigen::Matrix<double, 2 * kNumJoints, 1> res;
+      Eigen::Matrix<double, 6, 4> jb[kNumFingers];
+      for (int f = 0; f < kNumFingers; ++f) jb[f].setZero();
       for (int j = 0; j < kNumJoints; ++j) {
-        if (!JointInFit(j)) continue;
-        const Eigen::Vector2d res = proj_.Residual(q[j], obs_.px[j]);
-        const Eigen::Matrix<double, 2, 3> jq = proj_.Jacobian(q[j]);
-        // The normal equations are filled by blocks of the block-arrow
-        // structure SolveBlockArrow uses: hand-wide (palm 0..5, thumb
-        // 6..7), the own chain's 4, and their coupling (chain rows, hand
-        // columns; the upper-right block is not used).
-        Eigen::Matrix<double, 2, kHandParams> jg;
-        jg.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
-        jg.middleCols<3>(3) = jq;
+        auto rows = jg.middleRows<2>(2 * j);
+        if (!JointInFit(j)) {
+          rows.setZero();
+          res.segment<2>(2 * j).setZero();
+          continue;
+        }
+        const double sw = sqrt_w[j];
+        const Eigen::Matrix<double, 2, 3> jq = sw * proj_.Jacobian(q[j]);
+        res.segment<2>(2 * j) = sw * proj_.Residual(q[j], obs_.px[j]);
+        rows.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
+        rows.middleCols<3>(3) = jq;
         const int finger = FingerOfJoint(j);
         const int k_in_chain = finger >= 0 ? j - BaseJoint(finger) : 0;
         if (finger == kThumb) {
-          jg.col(kTauParam) = jq * dq_tau[j];
-          jg.col(kSpreadParam) = jq * dq_spread[j];
+          rows.col(kTauParam) = jq * dq_tau[j];
+          rows.col(kSpreadParam) = jq * dq_spread[j];
         } else {
-          jg.rightCols<2>().setZero();
+          rows.rightCols<2>().setZero();
         }
-        const double w = obs_.w[j];
-        h.topLeftCorner<kHandParams, kHandParams>() += (w * jg.transpose()).lazyProduct(jg);
-        g.head<kHandParams>() += w * jg.transpose() * res;
         if (finger >= 0 && k_in_chain >= 1) {
           const ChainDerivatives& d = chain_d[finger];
-          Eigen::Matrix<double, 2, 4> jb = Eigen::Matrix<double, 2, 4>::Zero();
-          jb.col(0) = jq * (d.turn * d.reach[k_in_chain - 1]);
+          auto b = jb[finger].middleRows<2>(2 * (k_in_chain - 1));
+          b.col(0) = jq * (d.turn * d.reach[k_in_chain - 1]);
           Eigen::Vector3d col = Eigen::Vector3d::Zero();
           for (int m = k_in_chain - 1; m >= 0; --m) {
             col += d.dl[m];
-            jb.col(1 + m) = jq * col;
+            b.col(1 + m) = jq * col;
           }
-          const int o = ChainParams(finger);
-          const Eigen::Matrix<double, 4, 2> wjb_t = w * jb.transpose();
-          h.block<4, 4>(o, o) += wjb_t.lazyProduct(jb);
-          h.block<4, kHandParams>(o, 0) += wjb_t.lazyProduct(jg);
-          g.segment<4>(o) += wjb_t * res;
         }
+      }
+      ArrowSystem sys;
+      sys.hand.noalias() = jg.transpose().lazyProduct(jg);
+      sys.g.head<kHandParams>().noalias() = jg.transpose().lazyProduct(res);
+      for (int f = 0; f < kNumFingers; ++f) {
+        // Rows of joints BaseJoint(f) + 1 .. + 3; the thumb's third is
+        // another finger's, against zero rows of jb.
+        const int r0 = 2 * (BaseJoint(f) + 1);
+        const auto g_rows = jg.middleRows<6>(r0);
+        sys.chain[f].noalias() = jb[f].transpose().lazyProduct(jb[f]);
+        sys.coupling[f].noalias() = jb[f].transpose().lazyProduct(g_rows);
+        sys.g.segment<4>(ChainParams(f)).noalias() =
+            jb[f].transpose().lazyProduct(res.segment<6>(r0));
       }
       // Priors (diagonal).
       {
         const double tau0 = previous_ ? previous_->thumb_tau : profile_.thumb_rest_tau;
         const double spread0 = previous_ ? previous_->thumb_spread : profile_.thumb_rest_spread;
-        h(kTauParam, kTauParam) += prior_w_;
-        g(kTauParam) += prior_w_ * (pose.thumb_tau - tau0);
-        h(kSpreadParam, kSpreadParam) += prior_w_;
-        g(kSpreadParam) += prior_w_ * (pose.thumb_spread - spread0);
+        sys.hand(kTauParam, kTauParam) += prior_w_;
+        sys.g(kTauParam) += prior_w_ * (pose.thumb_tau - tau0);
+        sys.hand(kSpreadParam, kSpreadParam) += prior_w_;
+        sys.g(kSpreadParam) += prior_w_ * (pose.thumb_spread - spread0);
         for (int f = 0; f < kNumFingers; ++f) {
           double center[4];
           PriorCenter(f, center);
           const int o = ChainParams(f);
-          h(o, o) += prior_w_;
-          g(o) += prior_w_ * (pose.gamma[f] - center[0]);
+          sys.chain[f](0, 0) += prior_w_;
+          sys.g(o) += prior_w_ * (pose.gamma[f] - center[0]);
           for (int k = 0; k < NumBones(f); ++k) {
-            h(o + 1 + k, o + 1 + k) += prior_w_;
-            g(o + 1 + k) += prior_w_ * (pose.theta[f][k] - center[k + 1]);
+            sys.chain[f](1 + k, 1 + k) += prior_w_;
+            sys.g(o + 1 + k) += prior_w_ * (pose.theta[f][k] - center[k + 1]);
           }
         }
         if (tilt_w_ > 0) {
           const Eigen::Matrix3d jt = TiltJacobian(pose.hand_rotation, pose.wrist);
-          h.topLeftCorner<3, 3>() += jt.transpose() * jt;
-          g.head<3>() += jt.transpose() * TiltResidual(pose.hand_rotation, pose.wrist);
+          sys.hand.topLeftCorner<3, 3>() += jt.transpose() * jt;
+          sys.g.head<3>() += jt.transpose() * TiltResidual(pose.hand_rotation, pose.wrist);
         }
       }
-      h(ChainParams(kThumb) + 3, ChainParams(kThumb) + 3) = 1;  // the thumb's unused slot
-      if (options_.hold_bounds) FreezeAtBounds(pose, &h, &g);
+      sys.chain[kThumb](3, 3) = 1;  // the thumb's unused slot
+      if (options_.hold_bounds) FreezeAtBounds(pose, &sys);
       bool accepted = false;
       double max_step = 0;
       for (int tries = 0; tries < 3 && !accepted; ++tries) {
-        const Eigen::Matrix<double, kN, 1> step = SolveBlockArrow(h, g, mu);
+        const Eigen::Matrix<double, kN, 1> step = SolveBlockArrow(sys, mu);
         if (!step.allFinite()) break;
         HandPose cand = pose;
         cand.hand_rotation = ExpSO3(step.segment<3>(0)) * pose.hand_rotation;
