@@ -882,6 +882,7 @@ class FrameSolver {
     std::array<double, kNumJoints> sqrt_w;
     for (int j = 0; j < kNumJoints; ++j) sqrt_w[j] = std::sqrt(std::max(0.0, obs_.w[j]));
     double mu = 1e-3;
+    double last_decrease = 0;
     for (int it = 0; it < options_.max_iterations; ++it) {
       // Thumb angles move x1 and the thumb chain: numeric derivatives.
       Joints3 dq_tau, dq_spread;
@@ -1027,7 +1028,18 @@ class FrameSolver {
         const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         if (c2 <= cost) {
           max_step = step.cwiseAbs().maxCoeff();
-          if (cost - c2 <= options_.refine_tolerance * cost) max_step = 0;  // converged
+          // Converged when this step's decrease, or the next one's as the
+          // last two predict it (the iteration converges about linearly,
+          // each decrease a roughly constant fraction of the one before),
+          // is within the tolerance: the iteration it would take to find
+          // out was a quarter of a tracked lift.
+          const double decrease = cost - c2;
+          const double tolerance = options_.refine_tolerance * cost;
+          if (decrease <= tolerance ||
+              (last_decrease > 0 && decrease * decrease <= tolerance * last_decrease)) {
+            max_step = 0;
+          }
+          last_decrease = decrease;
           pose = cand;
           q = q2;
           cost = c2;

@@ -64,10 +64,11 @@ struct LiftOptions {
   int max_iterations = 10;           // Gauss-Newton cap (palm; joint refinement)
   double tolerance_px = 1e-3;        // palm: stop when the update moves < this
   // The joint refinement stops when an iteration lowers the cost by less
-  // than this fraction of it. Exact input keeps converging geometrically and
-  // runs to max_iterations; on noisy input the last percent of the cost is
-  // well inside the noise (on STB at 3 px, 1e-2 and 0 differ by 0.001 AUC)
-  // and the iterations it took were half the lift's time.
+  // than this fraction of it, or the next one would by the ratio of the last
+  // two decreases. Exact input keeps converging geometrically and runs to
+  // max_iterations; on noisy input the last percent of the cost is well
+  // inside the noise (on STB at 3 px, 1e-2 and 0 differ by 0.001 AUC) and
+  // the iterations it took were half the lift's time.
   double refine_tolerance = 1e-2;
   // Levenberg-Marquardt steps per finger chain in the decomposed solve,
   // before the joint refinement, for chains with observed middle joints.
