@@ -56,29 +56,44 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
     return samples == 1 ? theta_min[k]
                         : theta_min[k] + (theta_max[k] - theta_min[k]) * i / (samples - 1);
   };
-  auto vote = [&](const std::array<double, 3>& th) {
-    double phi = 0, a = 0, b = 0, l1 = 0;
-    for (int k = 0; k < num_bones; ++k) {
-      phi += th[k];
-      a += bones[k] * std::cos(phi);
-      b += bones[k] * std::sin(phi);
-      l1 += std::abs(th[k]);
+  // The cosine and sine of every sampled angle, per joint; those of the
+  // sums phi_k come by angle addition. (A libm sincos per pose and joint
+  // was 95 % of a build: 48 ms per new hand, paid when a session opens
+  // with a stored profile and when a calibration ends.)
+  std::vector<double> th[3], cs[3], sn[3];
+  for (int k = 0; k < num_bones; ++k) {
+    for (int i = 0; i < samples; ++i) {
+      th[k].push_back(angle(k, i));
+      cs[k].push_back(std::cos(th[k].back()));
+      sn[k].push_back(std::sin(th[k].back()));
     }
+  }
+  auto vote = [&](double a, double b, double l1, const std::array<double, 3>& pose) {
     const int ia = std::clamp(static_cast<int>((a + t.length_) * inv_cell), 0, n - 1);
     const int ib = std::clamp(static_cast<int>((b + t.length_) * inv_cell), 0, n - 1);
     const size_t c = static_cast<size_t>(ia) * n + ib;
     if (l1 < best_l1[c]) {
       best_l1[c] = l1;
-      best[c] = th;
+      best[c] = pose;
     }
   };
-  if (num_bones == 3) {
-    for (int i = 0; i < samples; ++i)
-      for (int j = 0; j < samples; ++j)
-        for (int k = 0; k < samples; ++k) vote({angle(0, i), angle(1, j), angle(2, k)});
-  } else {
-    for (int i = 0; i < samples; ++i)
-      for (int j = 0; j < samples; ++j) vote({angle(0, i), angle(1, j), 0.0});
+  for (int i = 0; i < samples; ++i) {
+    const double c1 = cs[0][i], s1 = sn[0][i];
+    const double a1 = bones[0] * c1, b1 = bones[0] * s1, l1_1 = std::abs(th[0][i]);
+    for (int j = 0; j < samples; ++j) {
+      const double c2 = c1 * cs[1][j] - s1 * sn[1][j], s2 = s1 * cs[1][j] + c1 * sn[1][j];
+      const double a2 = a1 + bones[1] * c2, b2 = b1 + bones[1] * s2;
+      const double l1_2 = l1_1 + std::abs(th[1][j]);
+      if (num_bones == 2) {
+        vote(a2, b2, l1_2, {th[0][i], th[1][j], 0.0});
+        continue;
+      }
+      for (int k = 0; k < samples; ++k) {
+        const double c3 = c2 * cs[2][k] - s2 * sn[2][k], s3 = s2 * cs[2][k] + c2 * sn[2][k];
+        vote(a2 + bones[2] * c3, b2 + bones[2] * s3, l1_2 + std::abs(th[2][k]),
+             {th[0][i], th[1][j], th[2][k]});
+      }
+    }
   }
 
   // Pass 2: unreached cells take the pose of the nearest reached cell
