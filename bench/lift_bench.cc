@@ -181,6 +181,23 @@ void BM_BuildTables(benchmark::State& state) {
 }
 BENCHMARK(BM_BuildTables)->Unit(benchmark::kMillisecond);
 
+// All five tables of a new hand: what opening a session with a stored
+// profile, or finishing a calibration, costs on top of the solve.
+void BM_BuildTablesNewHand(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  int fresh = 0;
+  for (auto _ : state) {
+    HandProfile p = *f.profile;
+    ++fresh;
+    for (int finger = 0; finger < kNumFingers; ++finger) {
+      p.bone_length[finger][0] *= 1.0 + 1e-4 * static_cast<double>(fresh);
+    }
+    auto t = GetHandTables(p);
+    benchmark::DoNotOptimize(t);
+  }
+}
+BENCHMARK(BM_BuildTablesNewHand)->Unit(benchmark::kMillisecond);
+
 }  // namespace
 }  // namespace handlift
 
