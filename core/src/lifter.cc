@@ -122,6 +122,10 @@ struct HandSolution {
   int used = 0;
   int iterations = 0;
   uint32_t flags = 0;
+  // ForwardKinematics of `pose`, when the joint refinement left them here
+  // (it has them; recomputing them was a sixth of a tracked lift).
+  bool has_joints = false;
+  Joints3 joints;
 };
 
 class FrameSolver {
@@ -299,7 +303,7 @@ class FrameSolver {
     if (!std::isfinite(s.cost)) return false;
     // The gate, per group of joints: the palm's (wrist, MCPs, thumb CMC)
     // and each finger's own.
-    const Joints3 q = ForwardKinematics(profile_, palm_, s.pose);
+    const Joints3& q = s.joints;  // RefineJointly's
     double sum[kNumFingers + 1] = {0, 0, 0, 0, 0, 0};
     int count[kNumFingers + 1] = {0, 0, 0, 0, 0, 0};
     for (int j = 0; j < kNumJoints; ++j) {
@@ -727,6 +731,11 @@ class FrameSolver {
                    Joints3* joints_out = nullptr) const {
     const Joints3 j = ForwardKinematics(profile_, palm_, pose);
     if (joints_out != nullptr) *joints_out = j;
+    return TotalCostWithJoints(pose, j, reproj_out, used_out);
+  }
+  // The same, given the pose's joints `j`.
+  double TotalCostWithJoints(const HandPose& pose, const Joints3& j, double* reproj_out,
+                             int* used_out) const {
     double reproj = 0;
     int used = 0;
     for (int i = 0; i < kNumJoints; ++i) {
@@ -836,7 +845,7 @@ class FrameSolver {
       chol[f].SolveLower<kG>(&x_bg[f]);
       y[f] = a.g.segment<4>(o);
       chol[f].SolveLower<1>(&y[f]);
-      schur -= x_bg[f].transpose().lazyProduct(x_bg[f]);
+      schur.triangularView<Eigen::Lower>() -= x_bg[f].transpose().lazyProduct(x_bg[f]);
       rhs -= x_bg[f].transpose().lazyProduct(y[f]);
     }
     internal::SmallCholesky<kG> schur_chol;
@@ -966,7 +975,9 @@ class FrameSolver {
         }
       }
       ArrowSystem sys;
-      sys.hand.noalias() = jg.transpose().lazyProduct(jg);
+      // Lower triangles only: the factorisations read nothing else.
+      sys.hand.setZero();
+      sys.hand.triangularView<Eigen::Lower>() = jg.transpose().lazyProduct(jg);
       sys.g.head<kHandParams>().noalias() = jg.transpose().lazyProduct(res);
       for (int f = 0; f < kNumFingers; ++f) {
         // Rows of joints BaseJoint(f) + 1 .. + 3; the thumb's third is
@@ -1052,7 +1063,9 @@ class FrameSolver {
       if (!accepted || max_step < 1e-6) break;
     }
     sol->pose = pose;
-    sol->cost = TotalCost(pose, &sol->reproj, &sol->used);
+    sol->cost = TotalCostWithJoints(pose, q, &sol->reproj, &sol->used);
+    sol->joints = q;
+    sol->has_joints = true;
   }
 
   HandSolution SolveRest(const PalmSolution& palm) const {
@@ -1233,7 +1246,7 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   }
   LiftResult r;
   r.pose = sol.pose;
-  r.joints = ForwardKinematics(*profile_, palm_, sol.pose);
+  r.joints = sol.has_joints ? sol.joints : ForwardKinematics(*profile_, palm_, sol.pose);
   r.hand_rotation = sol.pose.hand_rotation;
   r.relative_rotation = RelativeRotation(*profile_, palm_, sol.pose);
   r.wrist = sol.pose.wrist;
