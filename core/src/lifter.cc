@@ -10,8 +10,10 @@
 #include "handlift/core/lifter.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
+#include <tuple>
 #include <vector>
 
 #include <Eigen/LU>
