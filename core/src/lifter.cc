@@ -124,9 +124,9 @@ struct HandSolution {
   int used = 0;
   int iterations = 0;
   uint32_t flags = 0;
-  // ForwardKinematics of `pose`, when the joint refinement left them here
-  // (it has them; recomputing them was a sixth of a tracked lift).
-  bool has_joints = false;
+  // ForwardKinematics of `pose`, left by the joint refinement, which every
+  // solution Track() or Solve() returns has been through (recomputing them
+  // was a sixth of a tracked lift).
   Joints3 joints;
 };
 
@@ -1067,7 +1067,6 @@ class FrameSolver {
     sol->pose = pose;
     sol->cost = TotalCostWithJoints(pose, q, &sol->reproj, &sol->used);
     sol->joints = q;
-    sol->has_joints = true;
   }
 
   HandSolution SolveRest(const PalmSolution& palm) const {
@@ -1248,7 +1247,7 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   }
   LiftResult r;
   r.pose = sol.pose;
-  r.joints = sol.has_joints ? sol.joints : ForwardKinematics(*profile_, palm_, sol.pose);
+  r.joints = sol.joints;
   r.hand_rotation = sol.pose.hand_rotation;
   r.relative_rotation = RelativeRotation(*profile_, palm_, sol.pose);
   r.wrist = sol.pose.wrist;
