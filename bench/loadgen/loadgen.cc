@@ -117,6 +117,8 @@ struct RunState {
   Histogram warmup_rtt ABSL_GUARDED_BY(mu);
   Histogram send_lag ABSL_GUARDED_BY(mu);
   Histogram server_time ABSL_GUARDED_BY(mu);
+  Histogram to_server ABSL_GUARDED_BY(mu);
+  Histogram from_server ABSL_GUARDED_BY(mu);
   std::map<std::string, int64_t> errors ABSL_GUARDED_BY(mu);
   int64_t window_sent ABSL_GUARDED_BY(mu) = 0;
   int64_t window_ok ABSL_GUARDED_BY(mu) = 0;
@@ -136,39 +138,55 @@ struct RunState {
   }
 };
 
-// One session's Stream RPC on the callback API. Writes are serialised (one
-// outstanding StartWrite at a time, as the API requires) through a queue of
-// unsent frames; replies are matched to sent frames by seq, which the server
-// answers in increasing order, skipping frames it dropped.
-class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
+class SessionStream;
+
+// What completed on a completion queue: one operation of one stream.
+enum class Op : uint8_t { kStart, kRead, kWrite, kWritesDone, kFinish };
+struct Tag {
+  SessionStream* stream;
+  Op op;
+};
+
+// One session's Stream RPC on gRPC's asynchronous completion-queue API.
+// Its events are handled by the poller thread that owns its queue; frames are
+// written from the scheduler thread (open loop) or from the poller (closed
+// loop refills, queued frames), one outstanding write at a time as the API
+// requires, through a queue of unsent frames. Replies are matched to sent
+// frames by seq, which the server answers in increasing order, skipping
+// frames it dropped.
+//
+// Why not the callback API: gRPC 1.51 runs client callbacks on two shared
+// "nexting" threads that hand every event to each other through a futex, so
+// the generator spent ~50 us of CPU per reply on its own receive path and
+// competed with the server it measures for the same two cores.
+class SessionStream {
  public:
   SessionStream(RunState* run, const UserInput* input, v1::HandLift::Stub* stub,
-                const v1::OpenSessionResponse& open)
-      : run_(run), input_(input), calibrating_(open.calibration_state() ==
-                                               v1::CALIBRATION_STATE_CALIBRATING) {
+                grpc::CompletionQueue* cq, const v1::OpenSessionResponse& open)
+      : run_(run),
+        input_(input),
+        stub_(stub),
+        cq_(cq),
+        calibrating_(open.calibration_state() == v1::CALIBRATION_STATE_CALIBRATING) {
     ctx_.AddMetadata("handlift-session-id", open.session_id());
     ctx_.AddMetadata("handlift-resume-token", open.resume_token());
     if (calibrating_) run_->calibrations_open.fetch_add(1);
-    stub->async()->Stream(&ctx_, this);
   }
 
-  // The hold keeps OnDone from running while the scheduler thread may still
-  // start writes; Finish() releases it.
   void Start() {
-    AddHold();
-    StartRead(&read_msg_);
-    StartCall();
+    absl::MutexLock lock(&mu_);
+    rw_ = stub_->PrepareAsyncStream(&ctx_, cq_);
+    ++pending_ops_;
+    rw_->StartCall(&start_tag_);
   }
 
   // Queues the next frame of the user's sequence, scheduled at sched_ns.
   void Schedule(int64_t sched_ns) {
     if (run_->stop_sending.load(std::memory_order_relaxed)) return;
-    {
-      absl::MutexLock lock(&mu_);
-      if (finishing_ || done_) return;
-      QueueLocked(sched_ns);
-    }
-    MaybeWrite();
+    absl::MutexLock lock(&mu_);
+    if (finishing_ || finish_started_) return;
+    QueueLocked(sched_ns);
+    PumpLocked();
   }
 
   // Closed loop: fills the window.
@@ -186,20 +204,12 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
   // After the run: drops unsent frames, half-closes when the last write is
   // done. The server then answers what it holds and ends the stream.
   void Finish() {
-    bool now = false;
-    {
-      absl::MutexLock lock(&mu_);
-      if (finishing_) return;
-      finishing_ = true;
-      unanswered_at_end_ += static_cast<int64_t>(unsent_.size());
-      unsent_.clear();
-      if (!writing_ && !write_failed_) {
-        writing_ = true;  // nothing may be written after WritesDone
-        now = true;
-      }
-    }
-    if (now) StartWritesDone();
-    RemoveHold();
+    absl::MutexLock lock(&mu_);
+    if (finishing_) return;
+    finishing_ = true;
+    unanswered_at_end_ += static_cast<int64_t>(unsent_.size());
+    unsent_.clear();
+    PumpLocked();
   }
 
   bool WaitDone(absl::Duration timeout) {
@@ -214,107 +224,55 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
     ctx_.TryCancel();
   }
 
-  void OnWriteDone(bool ok) override {
-    bool writes_done = false;
-    {
-      absl::MutexLock lock(&mu_);
-      writing_ = false;
-      if (!ok) {
-        // The stream is broken; OnDone reports why.
-        write_failed_ = true;
-        unsent_.clear();
-        return;
-      }
-      if (finishing_ && unsent_.empty() && !write_failed_) {
-        writing_ = true;
-        writes_done = true;
-      }
-    }
-    if (writes_done) {
-      StartWritesDone();
-    } else {
-      MaybeWrite();
-    }
-  }
-
-  void OnReadDone(bool ok) override {
-    if (!ok) return;  // stream over; OnDone follows
-    const int64_t recv_ns = NowNs();
-    const v1::PoseOut& r = read_msg_;
-    const uint64_t seq = r.seq();
-    int64_t sched_ns = -1, sent_ns = -1;
-    bool calibrated_now = false, calibration_failed_now = false;
-    int refill = 0;
-    {
-      absl::MutexLock lock(&mu_);
-      ++answered_;
-      while (!inflight_.empty() && inflight_.front().seq < seq) {
-        ++skipped_;
-        inflight_.pop_front();
-      }
-      if (!inflight_.empty() && inflight_.front().seq == seq) {
-        sched_ns = inflight_.front().sched_ns;
-        sent_ns = inflight_.front().sent_ns;
-        inflight_.pop_front();
-      } else {
-        ++unmatched_;
-      }
-      frames_dropped_reported_ = std::max<int64_t>(frames_dropped_reported_,
-                                                   static_cast<int64_t>(r.frames_dropped()));
-      if (calibrating_ && !calibration_over_ &&
-          r.calibration_state() == v1::CALIBRATION_STATE_TRACKING) {
-        calibration_over_ = true;
-        if (r.profile_source() == v1::PROFILE_SOURCE_CALIBRATED) {
-          calibrated_now = true;
-          calibration_time_s_ = 1e-9 * static_cast<double>(recv_ns - first_sent_ns_);
-        } else {
-          calibration_failed_now = true;
-        }
-      }
-      if (run_->options.mode == Mode::kClosedLoop &&
-          !run_->stop_sending.load(std::memory_order_relaxed) && !finishing_) {
-        const int outstanding = static_cast<int>(unsent_.size() + inflight_.size());
-        refill = std::max(0, run_->options.window - outstanding);
-        for (int i = 0; i < refill; ++i) QueueLocked(recv_ns);
-      }
-    }
-    if (calibrated_now || calibration_failed_now) run_->calibrations_open.fetch_sub(1);
-    const int code = r.has_status() ? r.status().code() : 0;
-    if (sched_ns >= 0) {
-      absl::MutexLock lock(&run_->mu);
-      run_->max_lift_time_us = std::max(run_->max_lift_time_us, r.lift_time_us());
-      if (code != 0) ++run_->errors[absl::StrCat("frame/", CodeName(code))];
-      if (run_->Measured(sched_ns)) {
-        run_->rtt.Record(recv_ns - sent_ns);
-        run_->rtt_scheduled.Record(recv_ns - sched_ns);
-        run_->server_time.Record(r.server_send_time_ns() - r.server_receive_time_ns());
-        if (code == 0) {
-          ++run_->window_ok;
-          if (r.has_pose() && (r.pose().flags() & v1::POSE_FLAG_TRACKED) != 0) {
-            ++run_->window_ok_tracked;
-          }
-          if (r.profile_source() == v1::PROFILE_SOURCE_DEFAULT) ++run_->window_ok_start_profile;
-        }
-      } else if (sched_ns < run_->measure_start_ns.load(std::memory_order_relaxed)) {
-        run_->warmup_rtt.Record(recv_ns - sent_ns);
-      }
-    } else {
-      run_->Error(code != 0 ? absl::StrCat("frame/", CodeName(code)) : "frame/UNMATCHED_SEQ");
-    }
-    if (refill > 0) MaybeWrite();
-    StartRead(&read_msg_);
-  }
-
-  void OnDone(const grpc::Status& status) override {
+  // On the poller thread: `op` completed, successfully if `ok`.
+  void OnEvent(Op op, bool ok) {
     absl::MutexLock lock(&mu_);
-    status_ = status;
-    done_ = true;
-    unanswered_at_end_ += static_cast<int64_t>(inflight_.size() + unsent_.size());
-    inflight_.clear();
-    unsent_.clear();
+    --pending_ops_;
+    switch (op) {
+      case Op::kStart:
+        if (!ok) {
+          // The call never started; Finish reports why.
+          write_failed_ = true;
+          unsent_.clear();
+          FinishCallLocked();
+          break;
+        }
+        started_ = true;
+        StartReadLocked();
+        PumpLocked();
+        break;
+      case Op::kRead:
+        if (!ok) {
+          FinishCallLocked();  // the server ended the stream
+          break;
+        }
+        OnReplyLocked();
+        StartReadLocked();
+        PumpLocked();
+        break;
+      case Op::kWrite:
+        writing_ = false;
+        if (!ok) {
+          // The stream is broken; Finish reports why.
+          write_failed_ = true;
+          unsent_.clear();
+          break;
+        }
+        PumpLocked();
+        break;
+      case Op::kWritesDone:
+        break;
+      case Op::kFinish:
+        finished_ = true;
+        unanswered_at_end_ += static_cast<int64_t>(inflight_.size() + unsent_.size());
+        inflight_.clear();
+        unsent_.clear();
+        break;
+    }
+    done_ = finished_ && pending_ops_ == 0;
   }
 
-  // Valid after OnDone.
+  // Valid after WaitDone.
   struct Totals {
     int64_t sent = 0, answered = 0, skipped = 0, unmatched = 0, dropped_reported = 0,
             unanswered_at_end = 0, client_queue_dropped = 0;
@@ -350,7 +308,7 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
   };
   struct Inflight {
     uint64_t seq;
-    int64_t sched_ns, sent_ns;
+    int64_t sched_ns, sent_ns, sent_wall_ns;
   };
 
   void QueueLocked(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
@@ -366,51 +324,144 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
     }
   }
 
-  // Starts a write if none is outstanding and a frame waits.
-  void MaybeWrite() {
-    {
-      absl::MutexLock lock(&mu_);
-      if (writing_ || unsent_.empty() || done_ || write_failed_) return;
-      const Queued q = unsent_.front();
-      unsent_.pop_front();
-      const int n = static_cast<int>(input_->frames.size());
-      // Play the sequence forward and back so the motion stays smooth.
-      const int period = std::max(1, 2 * n - 2);
-      int idx = static_cast<int>(frame_counter_++ % static_cast<uint64_t>(period));
-      if (idx >= n) idx = period - idx;
-      write_msg_ = input_->frames[static_cast<size_t>(idx)];
-      write_msg_.set_seq(q.seq);
-      write_msg_.set_capture_time_ns(q.sched_ns);
-      const int64_t sent = NowNs();
-      if (first_sent_ns_ == 0) first_sent_ns_ = sent;
-      inflight_.push_back({q.seq, q.sched_ns, sent});
-      ++sent_;
-      writing_ = true;
-      if (run_->Measured(q.sched_ns)) {
-        absl::MutexLock rl(&run_->mu);
-        run_->send_lag.Record(sent - q.sched_ns);
+  void StartReadLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    ++pending_ops_;
+    rw_->Read(&read_msg_, &read_tag_);
+  }
+
+  void FinishCallLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (finish_started_) return;
+    finish_started_ = true;
+    ++pending_ops_;
+    rw_->Finish(&status_, &finish_tag_);
+  }
+
+  // Starts the next write if none is outstanding: a waiting frame, or the
+  // half-close once Finish() was called and nothing is left to send.
+  void PumpLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (!started_ || writing_ || write_failed_ || writes_done_ || finish_started_) return;
+    if (unsent_.empty()) {
+      if (!finishing_) return;
+      writes_done_ = true;  // nothing may be written after WritesDone
+      ++pending_ops_;
+      rw_->WritesDone(&writes_done_tag_);
+      return;
+    }
+    const Queued q = unsent_.front();
+    unsent_.pop_front();
+    const int n = static_cast<int>(input_->frames.size());
+    // Play the sequence forward and back so the motion stays smooth.
+    const int period = std::max(1, 2 * n - 2);
+    int idx = static_cast<int>(frame_counter_++ % static_cast<uint64_t>(period));
+    if (idx >= n) idx = period - idx;
+    write_msg_ = input_->frames[static_cast<size_t>(idx)];
+    write_msg_.set_seq(q.seq);
+    write_msg_.set_capture_time_ns(q.sched_ns);
+    const int64_t sent = NowNs();
+    if (first_sent_ns_ == 0) first_sent_ns_ = sent;
+    // The server stamps its receive and send times with the wall clock.
+    inflight_.push_back({q.seq, q.sched_ns, sent, absl::GetCurrentTimeNanos()});
+    ++sent_;
+    writing_ = true;
+    if (run_->Measured(q.sched_ns)) {
+      absl::MutexLock rl(&run_->mu);
+      run_->send_lag.Record(sent - q.sched_ns);
+    }
+    ++pending_ops_;
+    rw_->Write(write_msg_, &write_tag_);
+  }
+
+  void OnReplyLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    const int64_t recv_ns = NowNs();
+    const int64_t recv_wall_ns = absl::GetCurrentTimeNanos();
+    const v1::PoseOut& r = read_msg_;
+    const uint64_t seq = r.seq();
+    int64_t sched_ns = -1, sent_ns = -1, sent_wall_ns = -1;
+    ++answered_;
+    while (!inflight_.empty() && inflight_.front().seq < seq) {
+      ++skipped_;
+      inflight_.pop_front();
+    }
+    if (!inflight_.empty() && inflight_.front().seq == seq) {
+      sched_ns = inflight_.front().sched_ns;
+      sent_ns = inflight_.front().sent_ns;
+      sent_wall_ns = inflight_.front().sent_wall_ns;
+      inflight_.pop_front();
+    } else {
+      ++unmatched_;
+    }
+    frames_dropped_reported_ =
+        std::max<int64_t>(frames_dropped_reported_, static_cast<int64_t>(r.frames_dropped()));
+    if (calibrating_ && !calibration_over_ &&
+        r.calibration_state() == v1::CALIBRATION_STATE_TRACKING) {
+      calibration_over_ = true;
+      if (r.profile_source() == v1::PROFILE_SOURCE_CALIBRATED) {
+        calibration_time_s_ = 1e-9 * static_cast<double>(recv_ns - first_sent_ns_);
+      }
+      run_->calibrations_open.fetch_sub(1);
+    }
+    if (run_->options.mode == Mode::kClosedLoop &&
+        !run_->stop_sending.load(std::memory_order_relaxed) && !finishing_) {
+      const int outstanding = static_cast<int>(unsent_.size() + inflight_.size());
+      for (int i = std::max(0, run_->options.window - outstanding); i > 0; --i) {
+        QueueLocked(recv_ns);
       }
     }
-    StartWrite(&write_msg_);
+    const int code = r.has_status() ? r.status().code() : 0;
+    if (sched_ns < 0) {
+      run_->Error(code != 0 ? absl::StrCat("frame/", CodeName(code)) : "frame/UNMATCHED_SEQ");
+      return;
+    }
+    absl::MutexLock lock(&run_->mu);
+    run_->max_lift_time_us = std::max(run_->max_lift_time_us, r.lift_time_us());
+    if (code != 0) ++run_->errors[absl::StrCat("frame/", CodeName(code))];
+    if (run_->Measured(sched_ns)) {
+      run_->rtt.Record(recv_ns - sent_ns);
+      run_->rtt_scheduled.Record(recv_ns - sched_ns);
+      run_->server_time.Record(r.server_send_time_ns() - r.server_receive_time_ns());
+      if (run_->options.server_pid > 0) {
+        run_->to_server.Record(r.server_receive_time_ns() - sent_wall_ns);
+        run_->from_server.Record(recv_wall_ns - r.server_send_time_ns());
+      }
+      if (code == 0) {
+        ++run_->window_ok;
+        if (r.has_pose() && (r.pose().flags() & v1::POSE_FLAG_TRACKED) != 0) {
+          ++run_->window_ok_tracked;
+        }
+        if (r.profile_source() == v1::PROFILE_SOURCE_DEFAULT) ++run_->window_ok_start_profile;
+      }
+    } else if (sched_ns < run_->measure_start_ns.load(std::memory_order_relaxed)) {
+      run_->warmup_rtt.Record(recv_ns - sent_ns);
+    }
   }
 
   RunState* const run_;
   const UserInput* const input_;
+  v1::HandLift::Stub* const stub_;
+  grpc::CompletionQueue* const cq_;
   grpc::ClientContext ctx_;
-  v1::FrameIn write_msg_;  // owned by the outstanding write
-  v1::PoseOut read_msg_;   // owned by the outstanding read
+  Tag start_tag_{this, Op::kStart}, read_tag_{this, Op::kRead}, write_tag_{this, Op::kWrite},
+      writes_done_tag_{this, Op::kWritesDone}, finish_tag_{this, Op::kFinish};
 
   absl::Mutex mu_;
+  std::unique_ptr<grpc::ClientAsyncReaderWriter<v1::FrameIn, v1::PoseOut>> rw_ ABSL_GUARDED_BY(mu_);
+  v1::FrameIn write_msg_ ABSL_GUARDED_BY(mu_);  // owned by the outstanding write
+  v1::PoseOut read_msg_ ABSL_GUARDED_BY(mu_);   // owned by the outstanding read
+  grpc::Status status_ ABSL_GUARDED_BY(mu_);    // set by Finish
+  int pending_ops_ ABSL_GUARDED_BY(mu_) = 0;    // tags not yet returned by the queue
   std::deque<Queued> unsent_ ABSL_GUARDED_BY(mu_);
   std::deque<Inflight> inflight_ ABSL_GUARDED_BY(mu_);
   uint64_t next_seq_ ABSL_GUARDED_BY(mu_) = 1;
   uint64_t frame_counter_ ABSL_GUARDED_BY(mu_) = 0;
+  bool started_ ABSL_GUARDED_BY(mu_) = false;
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  bool writes_done_ ABSL_GUARDED_BY(mu_) = false;
   bool finishing_ ABSL_GUARDED_BY(mu_) = false;
-  bool done_ ABSL_GUARDED_BY(mu_) = false;
+  bool finish_started_ ABSL_GUARDED_BY(mu_) = false;
+  bool finished_ ABSL_GUARDED_BY(mu_) = false;
+  bool done_ ABSL_GUARDED_BY(mu_) = false;  // finished and no tag outstanding
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
   bool write_failed_ ABSL_GUARDED_BY(mu_) = false;
-  grpc::Status status_ ABSL_GUARDED_BY(mu_);
   int64_t first_sent_ns_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t sent_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t answered_ ABSL_GUARDED_BY(mu_) = 0;
@@ -422,6 +473,35 @@ class SessionStream : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
   const bool calibrating_;
   bool calibration_over_ ABSL_GUARDED_BY(mu_) = false;
   double calibration_time_s_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+// The poller threads, one completion queue each. Destroying it shuts the
+// queues down and joins the threads, which returns only once every call on
+// them has finished.
+class Pollers {
+ public:
+  explicit Pollers(int n) {
+    for (int i = 0; i < n; ++i) queues_.push_back(std::make_unique<grpc::CompletionQueue>());
+    for (auto& q : queues_) {
+      threads_.emplace_back([cq = q.get()] {
+        void* tag = nullptr;
+        bool ok = false;
+        while (cq->Next(&tag, &ok)) {
+          Tag* t = static_cast<Tag*>(tag);
+          t->stream->OnEvent(t->op, ok);
+        }
+      });
+    }
+  }
+  ~Pollers() {
+    for (auto& q : queues_) q->Shutdown();
+    for (auto& t : threads_) t.join();
+  }
+  grpc::CompletionQueue* queue(size_t i) { return queues_[i % queues_.size()].get(); }
+
+ private:
+  std::vector<std::unique_ptr<grpc::CompletionQueue>> queues_;
+  std::vector<std::thread> threads_;
 };
 
 absl::Status Validate(const LoadgenOptions& o) {
@@ -436,6 +516,7 @@ absl::Status Validate(const LoadgenOptions& o) {
   if (!(o.drain_s >= 0) || o.drain_s > 600) return bad("--drain: must be in [0, 600] s");
   if (!(o.ramp_s >= 0) || o.ramp_s > 3600) return bad("--ramp: must be in [0, 3600] s");
   if (o.channels < 1 || o.channels > 1024) return bad("--channels: must be in 1..1024");
+  if (o.pollers < 1 || o.pollers > 64) return bad("--pollers: must be in 1..64");
   if (!(o.noise_px >= 0) || o.noise_px > 100) return bad("--noise-px: must be in [0, 100]");
   if (o.sequence_frames < 2 || o.sequence_frames > 100000) {
     return bad("--sequence-frames: must be in 2..100000");
@@ -505,6 +586,9 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   RunState run(o);
   // Open every session first, so session set-up is not in the measurement.
   std::vector<std::unique_ptr<SessionStream>> streams;
+  // Declared after the streams, so it is destroyed first: its threads are
+  // joined before the streams their events refer to go away.
+  Pollers pollers(o.pollers);
   std::vector<v1::OpenSessionResponse> opened;
   for (int i = 0; i < o.sessions; ++i) {
     v1::OpenSessionRequest req;
@@ -525,7 +609,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     opened.push_back(resp);
     streams.push_back(std::make_unique<SessionStream>(
         &run, &users[static_cast<size_t>(i)], stubs[static_cast<size_t>(i % o.channels)].get(),
-        resp));
+        pollers.queue(static_cast<size_t>(i)), resp));
   }
   report.sessions_opened = static_cast<int>(streams.size());
   if (streams.empty()) {
@@ -659,6 +743,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);
     report.send_lag = LatencySummary::Of(run.send_lag);
     report.server_time = LatencySummary::Of(run.server_time);
+    report.to_server = LatencySummary::Of(run.to_server);
+    report.from_server = LatencySummary::Of(run.from_server);
     report.rtt_histogram = run.rtt;
     report.rtt_scheduled_histogram = run.rtt_scheduled;
     const bool any_calibration = report.sessions_calibrating > 0;

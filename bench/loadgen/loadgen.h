@@ -8,9 +8,10 @@
 // the second. Closed loop: every session keeps `window` frames in flight and
 // sends the next as soon as one is answered — the saturation throughput.
 //
-// Runs on gRPC's callback API: one scheduler thread plus gRPC's own few
-// threads, so the generator stays small next to the server on the same
-// machine (its own CPU use is reported).
+// Runs on gRPC's completion-queue API: one scheduler thread, `pollers`
+// threads that each own a completion queue and handle its streams' events
+// directly, and gRPC's own few threads, so the generator stays small next to
+// the server on the same machine (its own CPU use is reported).
 #ifndef HANDLIFT_BENCH_LOADGEN_LOADGEN_H_
 #define HANDLIFT_BENCH_LOADGEN_LOADGEN_H_
 
@@ -46,6 +47,7 @@ struct LoadgenOptions {
   double duration_s = 10;  // the measured window
   double drain_s = 5;      // after the window: wait this long for replies
   int channels = 4;        // HTTP/2 connections; sessions round-robin over them
+  int pollers = 1;         // completion-queue threads; sessions round-robin over them
   uint64_t seed = 1;       // session i is synthetic user seed + i
   double noise_px = 1.0;   // N(0, noise^2) on every keypoint
   bool all_joints = true;  // all 21 joints, else the paper's 11
@@ -54,7 +56,10 @@ struct LoadgenOptions {
   int calibration_frames = 0;    // per session; 0 = the server's default
   std::string user_prefix;       // user ids are prefix + i; "" = a unique per-run prefix
   int max_client_queue = 1000;   // per-session unsent frames before the oldest is dropped
-  int server_pid = 0;            // > 0: sample this process's CPU and RSS from /proc
+  // > 0: sample this process's CPU and RSS from /proc. The server then runs
+  // on this machine, so its wall-clock stamps can be compared with ours and
+  // one-way latencies are reported.
+  int server_pid = 0;
   double open_timeout_s = 10;
 };
 
@@ -105,6 +110,10 @@ struct LoadReport {
   LatencySummary warmup_rtt;     // warm-up, from the actual send
   LatencySummary send_lag;       // actual send - scheduled send (generator health)
   LatencySummary server_time;    // server_send - server_receive, measured window
+  // One way, from the wall clocks of generator and server; only with
+  // options.server_pid (they share the clock), else empty.
+  LatencySummary to_server;    // server_receive - send
+  LatencySummary from_server;  // receive - server_send
   Histogram rtt_histogram, rtt_scheduled_histogram;
   // Calibration: sessions that started CALIBRATING and later reported
   // TRACKING with a CALIBRATED profile, and the seconds from their first

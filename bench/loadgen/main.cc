@@ -31,6 +31,7 @@ round-trip latency, throughput, drops, errors and calibration times.
   --ramp S                  sessions join evenly over S seconds (default 0: all at once)
   --drain S                 wait for outstanding replies after the window (default 5)
   --channels N              HTTP/2 connections (default 4)
+  --pollers N               completion-queue threads handling the streams (default 1)
   --seed N                  session i is synthetic user N + i (default 1)
   --noise-px S              Gaussian keypoint noise, pixels (default 1)
   --joints all|fl11         send all 21 joints or the paper's 11 (default all)
@@ -120,6 +121,8 @@ int main(int argc, char** argv) {
       ok = dbl(&o.drain_s);
     } else if (a == "--channels") {
       ok = integer(&o.channels);
+    } else if (a == "--pollers") {
+      ok = integer(&o.pollers);
     } else if (a == "--seed") {
       ok = absl::SimpleAtoi(v, &o.seed);
     } else if (a == "--noise-px") {

@@ -81,8 +81,9 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   } else {
     absl::StrAppendFormat(&s, "  %d sessions, window %d in flight", r.sessions_opened, o.window);
   }
-  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels\n",
-                        o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels);
+  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels, %d pollers\n",
+                        o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels,
+                        o.pollers);
   absl::StrAppendFormat(&s, "  warm-up %.1f s, measured window %.1f s, load average %.2f -> %.2f\n",
                         r.warmup_used_s, r.measured_window_s, r.loadavg_start, r.loadavg_end);
   absl::StrAppendFormat(&s, "  throughput: offered %.0f frames/s, achieved %.0f frames/s (OK replies)\n",
@@ -91,6 +92,10 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   s += LatencyLine("from send", r.rtt);
   if (o.mode == Mode::kOpenLoop) s += LatencyLine("from scheduled send", r.rtt_scheduled);
   s += LatencyLine("server receive->send", r.server_time);
+  if (r.to_server.count > 0) {
+    s += LatencyLine("send->server receive", r.to_server);
+    s += LatencyLine("server send->receive", r.from_server);
+  }
   s += LatencyLine("warm-up, from send", r.warmup_rtt);
   s += LatencyLine("send lag (sent-scheduled)", r.send_lag);
   absl::StrAppendFormat(&s,
@@ -160,6 +165,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"duration_s", o.duration_s},
                   {"drain_s", o.drain_s},
                   {"channels", o.channels},
+                  {"pollers", o.pollers},
                   {"seed", o.seed},
                   {"noise_px", o.noise_px},
                   {"joints", o.all_joints ? "all" : "fl11"},
@@ -187,6 +193,8 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
   j["latency_ms"] = {{"rtt", LatencyJson(r.rtt)},
                      {"rtt_from_schedule", LatencyJson(r.rtt_scheduled)},
                      {"server_receive_to_send", LatencyJson(r.server_time)},
+                     {"send_to_server_receive", LatencyJson(r.to_server)},
+                     {"server_send_to_receive", LatencyJson(r.from_server)},
                      {"warmup_rtt", LatencyJson(r.warmup_rtt)},
                      {"send_lag", LatencyJson(r.send_lag)}};
   j["histograms"] = {{"rtt", HistogramJson(r.rtt_histogram)},

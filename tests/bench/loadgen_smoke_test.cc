@@ -129,6 +129,13 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_LE(r->rtt.p99_ms, r->rtt.max_ms);
   // From the schedule is never shorter than from the send.
   EXPECT_GE(r->rtt_scheduled.p50_ms, r->rtt.p50_ms);
+  // Same host: the round trip splits into its one-way legs and the server's
+  // own time, each shorter than the whole.
+  EXPECT_EQ(r->to_server.count, r->rtt.count);
+  EXPECT_EQ(r->from_server.count, r->rtt.count);
+  EXPECT_GT(r->to_server.p50_ms, 0);
+  EXPECT_LE(r->to_server.p50_ms, r->rtt.p50_ms);
+  EXPECT_LE(r->from_server.p50_ms, r->rtt.p50_ms);
   EXPECT_TRUE(r->server.sampled);
   EXPECT_GT(r->server.cpu_s_per_frame, 0);
   EXPECT_GT(r->server.rss_mb_end, 1);
@@ -147,6 +154,7 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
   LoadgenOptions o = Smoke(echo);
   o.mode = Mode::kClosedLoop;
   o.window = 2;
+  o.pollers = 2;  // streams spread over two completion queues
   o.warmup_until_calibrated = false;
   o.label = "echo";
   auto e = RunLoad(o);
@@ -167,6 +175,9 @@ TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
   o = LoadgenOptions();
   o.rate_hz = -1;
   EXPECT_NE(RunLoad(o).status().message().find("--rate"), std::string::npos);
+  o = LoadgenOptions();
+  o.pollers = 0;
+  EXPECT_NE(RunLoad(o).status().message().find("--pollers"), std::string::npos);
   EXPECT_FALSE(ParseReportJson("{", "x.json").ok());
 }
 
