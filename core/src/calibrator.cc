@@ -382,6 +382,8 @@ class CalibratorImpl : public Calibrator {
 
   CameraIntrinsics camera_;
   Handedness handedness_;
+  // Off in the other hand's calibration that a handedness suspicion runs.
+  bool check_handedness_ = true;
   HandProfile start_;  // right-hand model, scaled to the known kappa_I
   CalibratorOptions options_;
   bool scale_from_default_;
@@ -750,9 +752,15 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
   }
 
   // Handedness: the same frames lifted as the other hand. A clearly better
-  // fit there means the caller's handedness is wrong; no profile then.
+  // fit there can mean the caller's handedness is wrong, or only that the
+  // start profile's proportions are far from this hand's: a right hand seen
+  // from the front, mirrored, is a right hand seen from behind, and with the
+  // wrong proportions that can fit better. So a suspicion is judged again
+  // after the solve, against this hand's own profile (below).
   std::string doubts;
   double hand_factor = 1.0;
+  std::vector<int> hand_frames;  // the frames both hands were lifted on
+  double other_hand_px = 0, start_profile_px = 0;
   {
     std::vector<double> same, other;
     const int step = std::max(1, kept / 24);
@@ -763,28 +771,15 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       }
       auto r = lifter_.Lift(k, camera_);
       if (!r.ok()) continue;
+      hand_frames.push_back(n);
       same.push_back(kept_[n].residual_px);
       other.push_back(r->residual_px);
     }
-    const double ms = Median(same), mo = Median(other);
-    const Handedness other_hand =
-        handedness_ == Handedness::kRight ? Handedness::kLeft : Handedness::kRight;
-    if (!same.empty() && mo < 0.7 * ms && ms > 1.5) {
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "calibration: the frames fit a %s hand better than the %s hand this calibrator was "
-          "created for (median lift residual %.2f px vs %.2f px over %d frames): check the "
-          "handedness",
-          HandednessName(other_hand), HandednessName(handedness_), mo, ms,
-          static_cast<int>(same.size())));
-    }
-    if (!same.empty() && mo < 0.9 * ms && ms > 1.5) {
-      hand_factor = 0.5;
-      absl::StrAppendFormat(&doubts,
-                            " The frames fit a %s hand almost as well (%.2f px vs %.2f px): is the "
-                            "handedness right?",
-                            HandednessName(other_hand), mo, ms);
-    }
+    start_profile_px = Median(same);
+    other_hand_px = Median(other);
   }
+  const bool hand_suspect = check_handedness_ && !hand_frames.empty() &&
+                            other_hand_px < 0.9 * start_profile_px && start_profile_px > 1.5;
 
   State st;
   st.profile = start_;
@@ -876,6 +871,61 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       corrected = best.profile;
       size_fix.applied = false;
       size_fix.why_not = "the corrected profile would be invalid";
+    }
+  }
+
+  if (hand_suspect) {
+    // Judged again with both hands calibrated from these frames the same way:
+    // this hand's profile against the other hand's, each lifting the sampled
+    // frames (the other hand's mirrored).
+    auto median_lift_px = [&](const HandProfile& profile, bool mirrored) {
+      std::vector<double> px;
+      auto lifter = Lifter::Create(std::make_shared<const HandProfile>(profile), lift_options);
+      if (!lifter.ok()) return std::numeric_limits<double>::infinity();
+      for (int n : hand_frames) {
+        Keypoints2D k = kept_[n].kp;
+        for (int j = 0; mirrored && j < kNumJoints; ++j) {
+          if (k.Has(j)) k.px[j] = Mirror(camera_, k.px[j]);
+        }
+        auto r = lifter->Lift(k, camera_);
+        if (r.ok()) px.push_back(r->residual_px);
+      }
+      return px.empty() ? std::numeric_limits<double>::infinity() : Median(px);
+    };
+    const double own_px = median_lift_px(corrected, false);
+    // The other hand's calibration, in this one's mirrored internal frame
+    // (right-handed, as this one's), without a handedness check of its own.
+    double other_px = other_hand_px;  // the start profile's, if it fails
+    {
+      CalibratorImpl other(camera_, Handedness::kRight, start_, options_, scale_from_default_,
+                           lifter_);
+      other.check_handedness_ = false;
+      for (const KeptFrame& f : kept_) {
+        Keypoints2D k = f.kp;
+        for (int j = 0; j < kNumJoints; ++j) {
+          if (k.Has(j)) k.px[j] = Mirror(camera_, k.px[j]);
+        }
+        other.AddFrame(k).IgnoreError();
+      }
+      auto r = other.Solve();
+      if (r.ok()) other_px = std::min(other_px, median_lift_px(r->profile, true));
+    }
+    const Handedness other_hand =
+        handedness_ == Handedness::kRight ? Handedness::kLeft : Handedness::kRight;
+    if (other_px < 0.7 * own_px && own_px > 1.5) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "calibration: the frames fit a %s hand better than the %s hand this calibrator was "
+          "created for (median lift residual %.2f px vs %.2f px over %d frames, each hand's "
+          "profile calibrated from them): check the handedness",
+          HandednessName(other_hand), HandednessName(handedness_), other_px, own_px,
+          static_cast<int>(hand_frames.size())));
+    }
+    if (other_px < 0.9 * own_px && own_px > 1.5) {
+      hand_factor = 0.5;
+      absl::StrAppendFormat(&doubts,
+                            " The frames fit a %s hand almost as well (%.2f px vs %.2f px): is the "
+                            "handedness right?",
+                            HandednessName(other_hand), other_px, own_px);
     }
   }
 

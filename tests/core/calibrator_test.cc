@@ -412,6 +412,35 @@ TEST(CalibratorBadInputTest, TheWrongHandednessIsCaught) {
   }
 }
 
+TEST(CalibratorTest, RightHandsSeenFromTheFrontAreNotTakenForLeftOnes) {
+  // Mirrored, a right hand seen from the front is a right hand seen from
+  // behind; with proportions far from the start profile's that can fit the
+  // start profile better than the hand itself does. handlift-loadgen's user
+  // 122 (synthetic seed 123, frontal camera, its first 120 frames at 60 Hz)
+  // was refused as a left hand that way. Its own calibrated profile fits it
+  // better than the mirror image, so it is calibrated.
+  for (uint64_t seed : {123u, 3u, 129u}) {
+    SynthOptions o;
+    o.seed = seed;
+    o.frames = 300;
+    o.fps = 60;
+    o.handedness = Handedness::kRight;
+    o.camera = SynthCamera::kFrontal;
+    auto seq = MakeSequence(o);
+    ASSERT_TRUE(seq.ok()) << seq.status();
+    std::mt19937 rng(static_cast<uint32_t>(seed));
+    std::vector<Keypoints2D> frames;
+    for (int n = 0; n < 120; ++n) {
+      frames.push_back(
+          Project(seq->camera, seq->joints[static_cast<size_t>(n)], kAllJointsMask, 1.0, &rng));
+    }
+    auto res =
+        CalibrateFrom2D(frames, seq->camera, Handedness::kRight, HandProfile::DefaultAdult());
+    ASSERT_TRUE(res.ok()) << "seed " << seed << ": " << res.status();
+    EXPECT_EQ(res->profile.handedness, Handedness::kRight);
+  }
+}
+
 TEST(CalibratorBadInputTest, NonFiniteFramesAreRefusedAndChangeNothing) {
   auto cal = Calibrator::Create(TestCamera(), Handedness::kRight, HandProfile::DefaultAdult());
   ASSERT_TRUE(cal.ok());
