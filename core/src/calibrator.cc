@@ -876,8 +876,8 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
 
   if (hand_suspect) {
     // Judged again with both hands calibrated from these frames the same way:
-    // this hand's profile against the other hand's, each lifting the sampled
-    // frames (the other hand's mirrored).
+    // each hand's better fit, with the start profile or its own calibrated
+    // one, lifting the sampled frames (the other hand's mirrored).
     auto median_lift_px = [&](const HandProfile& profile, bool mirrored) {
       std::vector<double> px;
       auto lifter = Lifter::Create(std::make_shared<const HandProfile>(profile), lift_options);
@@ -892,7 +892,7 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       }
       return px.empty() ? std::numeric_limits<double>::infinity() : Median(px);
     };
-    const double own_px = median_lift_px(corrected, false);
+    const double own_px = std::min(start_profile_px, median_lift_px(corrected, false));
     // The other hand's calibration, in this one's mirrored internal frame
     // (right-handed, as this one's), without a handedness check of its own.
     double other_px = other_hand_px;  // the start profile's, if it fails
