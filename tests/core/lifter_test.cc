@@ -300,7 +300,12 @@ TEST(LifterTest, TrackingFromThePreviousPoseIsExactAndARefusedTrackSearches) {
     auto r = lifter.Track(k, s.camera, previous->pose, previous->noise_px);
     ASSERT_TRUE(r.ok()) << r.status();
     ExpectCompliant(s.profile, *r);
-    if (r->flags & kTracked) ++tracked;
+    if (r->flags & kTracked) {
+      ++tracked;
+      // The joint refinement's iterations (no palm fit ran).
+      EXPECT_GE(r->iterations, 1);
+      EXPECT_LE(r->iterations, LiftOptions().max_iterations);
+    }
     if ((r->flags & 0xffffu) == 0) {
       for (int j = 0; j < kNumJoints; ++j) {
         EXPECT_LT((r->joints[j] - s.joints[n][j]).norm(), 2e-3)

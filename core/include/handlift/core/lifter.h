@@ -135,6 +135,8 @@ struct LiftResult {
   Eigen::Matrix3d hand_rotation;      // R_hand (mirrored for a left hand)
   Eigen::Matrix3d relative_rotation;  // R_rel
   Eigen::Vector3d wrist;              // o
+  // Gauss-Newton iterations of the palm fit (searched frames) plus those of
+  // the joint refinement that ends every lift (tracked frames: only those).
   int iterations = 0;
   double residual_px = 0;  // RMS reprojection error over the used joints
   // The frame's pixel noise as estimated from the palm's residual (clamped
