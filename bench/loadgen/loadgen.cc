@@ -165,17 +165,17 @@ class SessionStream {
                 grpc::CompletionQueue* cq, const v1::OpenSessionResponse& open)
       : run_(run),
         input_(input),
-        stub_(stub),
-        cq_(cq),
         calibrating_(open.calibration_state() == v1::CALIBRATION_STATE_CALIBRATING) {
     ctx_.AddMetadata("handlift-session-id", open.session_id());
     ctx_.AddMetadata("handlift-resume-token", open.resume_token());
     if (calibrating_) run_->calibrations_open.fetch_add(1);
+    // Prepared only: nothing is sent and no event arrives before Start().
+    absl::MutexLock lock(&mu_);
+    rw_ = stub->PrepareAsyncStream(&ctx_, cq);
   }
 
   void Start() {
     absl::MutexLock lock(&mu_);
-    rw_ = stub_->PrepareAsyncStream(&ctx_, cq_);
     ++pending_ops_;
     rw_->StartCall(&start_tag_);
   }
@@ -437,8 +437,6 @@ class SessionStream {
 
   RunState* const run_;
   const UserInput* const input_;
-  v1::HandLift::Stub* const stub_;
-  grpc::CompletionQueue* const cq_;
   grpc::ClientContext ctx_;
   Tag start_tag_{this, Op::kStart}, read_tag_{this, Op::kRead}, write_tag_{this, Op::kWrite},
       writes_done_tag_{this, Op::kWritesDone}, finish_tag_{this, Op::kFinish};

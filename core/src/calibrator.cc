@@ -82,6 +82,14 @@ Eigen::Vector2d Mirror(const CameraIntrinsics& cam, const Eigen::Vector2d& p) {
   return {2 * cam.cx - p.x(), p.y()};
 }
 
+// The frame as the other hand would be seen: every present joint mirrored.
+Keypoints2D Mirrored(const CameraIntrinsics& cam, Keypoints2D k) {
+  for (int j = 0; j < kNumJoints; ++j) {
+    if (k.Has(j)) k.px[j] = Mirror(cam, k.px[j]);
+  }
+  return k;
+}
+
 // Translation-, rotation- and scale-free 2D pose: the ten non-wrist required
 // joints relative to the wrist, turned so the wrist->middle MCP axis points
 // up, divided by their RMS distance. Perspective foreshortening (the view
@@ -765,11 +773,7 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
     std::vector<double> same, other;
     const int step = std::max(1, kept / 24);
     for (int n = 0; n < kept; n += step) {
-      Keypoints2D k = kept_[n].kp;
-      for (int j = 0; j < kNumJoints; ++j) {
-        if (k.Has(j)) k.px[j] = Mirror(camera_, k.px[j]);
-      }
-      auto r = lifter_.Lift(k, camera_);
+      auto r = lifter_.Lift(Mirrored(camera_, kept_[n].kp), camera_);
       if (!r.ok()) continue;
       hand_frames.push_back(n);
       same.push_back(kept_[n].residual_px);
@@ -883,11 +887,8 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       auto lifter = Lifter::Create(std::make_shared<const HandProfile>(profile), lift_options);
       if (!lifter.ok()) return std::numeric_limits<double>::infinity();
       for (int n : hand_frames) {
-        Keypoints2D k = kept_[n].kp;
-        for (int j = 0; mirrored && j < kNumJoints; ++j) {
-          if (k.Has(j)) k.px[j] = Mirror(camera_, k.px[j]);
-        }
-        auto r = lifter->Lift(k, camera_);
+        const Keypoints2D& k = kept_[n].kp;
+        auto r = lifter->Lift(mirrored ? Mirrored(camera_, k) : k, camera_);
         if (r.ok()) px.push_back(r->residual_px);
       }
       return px.empty() ? std::numeric_limits<double>::infinity() : Median(px);
@@ -900,13 +901,7 @@ absl::StatusOr<CalibrationResult> CalibratorImpl::Solve() {
       CalibratorImpl other(camera_, Handedness::kRight, start_, options_, scale_from_default_,
                            lifter_);
       other.check_handedness_ = false;
-      for (const KeptFrame& f : kept_) {
-        Keypoints2D k = f.kp;
-        for (int j = 0; j < kNumJoints; ++j) {
-          if (k.Has(j)) k.px[j] = Mirror(camera_, k.px[j]);
-        }
-        other.AddFrame(k).IgnoreError();
-      }
+      for (const KeptFrame& f : kept_) other.AddFrame(Mirrored(camera_, f.kp)).IgnoreError();
       auto r = other.Solve();
       if (r.ok()) other_px = std::min(other_px, median_lift_px(r->profile, true));
     }

@@ -894,8 +894,8 @@ class FrameSolver {
     for (int j = 0; j < kNumJoints; ++j) sqrt_w[j] = std::sqrt(std::max(0.0, obs_.w[j]));
     double mu = 1e-3;
     double last_decrease = 0;
-    int it = 0;
-    for (; it < options_.max_iterations; ++it) {
+    for (int it = 0; it < options_.max_iterations; ++it) {
+      ++sol->iterations;
       // Thumb angles move x1 and the thumb chain: numeric derivatives.
       Joints3 dq_tau, dq_spread;
       {
@@ -1063,12 +1063,8 @@ class FrameSolver {
           mu *= 10;
         }
       }
-      if (!accepted || max_step < 1e-6) {
-        ++it;  // this one ran
-        break;
-      }
+      if (!accepted || max_step < 1e-6) break;
     }
-    sol->iterations += it;
     sol->pose = pose;
     sol->cost = TotalCostWithJoints(pose, q, &sol->reproj, &sol->used);
     sol->joints = q;
