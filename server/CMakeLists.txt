@@ -5,10 +5,8 @@ find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED GLOBAL)  # GLOBAL: tests/server inspect the database
 
 add_library(handlift_server_lib
-  completion_queues.cc
   config.cc
   convert.cc
-  health.cc
   log.cc
   metrics.cc
   pose_pool.cc

@@ -39,10 +39,6 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        "nice increment of the calibration threads (0..19): how far solves yield to lifts",
        &o->calibration_nice},
       {"control-workers", Kind::kInt, "threads for unary RPCs", &o->control_workers},
-      {"rpc-threads", Kind::kInt,
-       "gRPC completion queues, one thread each, that run every call's events (and inline "
-       "lifts); more than one makes the threads pass gRPC's poller role to each other",
-       &o->rpc_threads},
       {"calibration-frames", Kind::kInt, "default calibration window in frames (~2 s at 60 Hz)",
        &o->calibration_frames},
       {"max-message-bytes", Kind::kInt, "largest request message accepted", &o->max_message_bytes},

@@ -4,6 +4,7 @@
 #include <thread>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -11,8 +12,6 @@
 
 namespace handlift::server {
 namespace {
-
-using grpc::health::v1::HealthCheckResponse;
 
 constexpr char kServiceName[] = "handlift.v1.HandLift";
 
@@ -41,9 +40,6 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   }
   if (options.calibration_nice < 0 || options.calibration_nice > 19) {
     return absl::InvalidArgumentError("--calibration-nice: must be in 0..19");
-  }
-  if (options.rpc_threads < 1 || options.rpc_threads > 64) {
-    return absl::InvalidArgumentError("--rpc-threads: must be in 1..64");
   }
   if (options.lift_options.track_search_every < 0) {
     return absl::InvalidArgumentError("--track-search-every: must be >= 0");
@@ -84,9 +80,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   s.service_ = std::make_unique<HandLiftService>(&s.env_, s.control_pool_.get(), s.registry_.get(),
                                                  service_options);
 
-  s.health_ = std::make_unique<HealthService>();
-  // Reflection is a sync service: its thread waits on its own queue and
-  // does not take part in the polling (a measured no-op for frame costs).
+  grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &s.port_);
@@ -101,21 +95,20 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 5000);
   builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 0);
   builder.RegisterService(s.service_.get());
-  builder.RegisterService(s.health_.get());
-  s.queues_ = std::make_unique<CompletionQueueThreads>(&builder, options.rpc_threads);
   s.grpc_server_ = builder.BuildAndStart();
   if (!s.grpc_server_ || s.port_ == 0) {
     return absl::UnavailableError(absl::StrCat("--listen ", options.listen, ": cannot bind"));
   }
-  s.health_->SetStatus("", HealthCheckResponse::SERVING);
-  s.health_->SetStatus(kServiceName, HealthCheckResponse::SERVING);
-  s.service_->Serve(s.queues_->queues());
-  s.health_->Serve(s.queues_->queues());
-  s.queues_->Start("rpc");
+  grpc::HealthCheckServiceInterface* health = s.grpc_server_->GetHealthCheckService();
+  health->SetServingStatus(true);
+  health->SetServingStatus(kServiceName, true);
 
   if (!options.metrics_listen.empty()) {
     auto port = s.metrics_->Serve(options.metrics_listen);
-    if (!port.ok()) return port.status();
+    if (!port.ok()) {
+      s.grpc_server_->Shutdown();
+      return port.status();
+    }
     s.metrics_port_ = *port;
   }
   Log(LogLevel::kInfo, "server_start",
@@ -132,31 +125,6 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
 
 HandliftServer::~HandliftServer() { Shutdown(options_.drain_timeout); }
 
-void HandliftServer::StopGrpc(absl::Time grpc_deadline) {
-  if (service_) service_->StopAccepting();
-  if (health_) health_->Shutdown();
-  if (grpc_server_) {
-    grpc_server_->Shutdown(ToChrono(grpc_deadline));
-    grpc_server_->Wait();
-  }
-  // The pools' tasks may still answer calls (a unary RPC's work, a lift's
-  // reply); once they have run, the calls gRPC cancelled finish on the
-  // queue threads, and then nothing starts an operation any more.
-  if (control_pool_) control_pool_->Shutdown();
-  if (lift_pool_) lift_pool_->Shutdown();
-  if (calibration_pool_) calibration_pool_->Shutdown();
-  // A gRPC operation started on a queue that is shut down aborts the
-  // process, so the queues wait for the last call, however long.
-  const absl::Time calls_deadline = absl::Now() + absl::Seconds(10);
-  if ((service_ && !service_->WaitForRpcs(calls_deadline)) ||
-      (health_ && !health_->WaitForCalls(calls_deadline))) {
-    Log(LogLevel::kError, "drain_calls_stuck", {{"seconds", 10}});
-    if (service_) service_->WaitForRpcs(absl::InfiniteFuture());
-    if (health_) health_->WaitForCalls(absl::InfiniteFuture());
-  }
-  if (queues_) queues_->ShutdownAndJoin();
-}
-
 void HandliftServer::Shutdown(absl::Duration deadline_in) {
   {
     absl::MutexLock lock(&shutdown_mu_);
@@ -171,9 +139,10 @@ void HandliftServer::Shutdown(absl::Duration deadline_in) {
   Log(LogLevel::kInfo, "drain_start",
       {{"sessions", registry_ ? registry_->size() : 0},
        {"deadline_s", absl::ToDoubleSeconds(deadline_in)}});
-  if (health_) {
-    health_->SetStatus("", HealthCheckResponse::NOT_SERVING);
-    health_->SetStatus(kServiceName, HealthCheckResponse::NOT_SERVING);
+  if (grpc_server_) {
+    grpc::HealthCheckServiceInterface* health = grpc_server_->GetHealthCheckService();
+    health->SetServingStatus(false);
+    health->SetServingStatus(kServiceName, false);
   }
   if (service_) service_->SetDraining();
   int idle = 0, busy = 0;
@@ -190,12 +159,20 @@ void HandliftServer::Shutdown(absl::Duration deadline_in) {
   // Streams finish once their queued replies are written; unary RPCs
   // already queued complete.
   const bool rpcs_done = service_ ? service_->WaitForRpcs(deadline) : true;
-  // Every RPC of ours is over (or the deadline passed): gRPC's shutdown
-  // only has idle connections left, whose graceful GOAWAY would wait for
-  // the client to poll (an idle C++ client polls every ~5 s). A short grace
-  // for RPCs that raced the drain, then gRPC cancels what is left.
-  StopGrpc(rpcs_done ? std::min(deadline, absl::Now() + absl::Milliseconds(200)) : absl::Now());
+  if (grpc_server_) {
+    // Every RPC of ours is over (or the deadline passed): gRPC's shutdown
+    // only has idle connections left, whose graceful GOAWAY would wait for
+    // the client to poll (an idle C++ client polls every ~5 s). A short grace
+    // for RPCs that raced the drain, then gRPC cancels what is left.
+    const absl::Time grpc_deadline =
+        rpcs_done ? std::min(deadline, absl::Now() + absl::Milliseconds(200)) : absl::Now();
+    grpc_server_->Shutdown(ToChrono(grpc_deadline));
+    grpc_server_->Wait();
+  }
   Log(LogLevel::kDebug, "drain_grpc_done", {{"seconds", absl::ToDoubleSeconds(absl::Now() - t0)}});
+  if (control_pool_) control_pool_->Shutdown();
+  if (lift_pool_) lift_pool_->Shutdown();
+  if (calibration_pool_) calibration_pool_->Shutdown();
   absl::Status flushed = store_ ? store_->Flush() : absl::OkStatus();
   Log(LogLevel::kDebug, "drain_store_flushed",
       {{"seconds", absl::ToDoubleSeconds(absl::Now() - t0)}});

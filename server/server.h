@@ -14,8 +14,6 @@
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 #include "handlift/core/lifter.h"
-#include "server/completion_queues.h"
-#include "server/health.h"
 #include "server/log.h"
 #include "server/metrics.h"
 #include "server/pose_pool.h"
@@ -36,7 +34,6 @@ struct ServerOptions {
   int calibration_workers = 1;      // low-priority threads for Solve()
   int calibration_nice = 10;        // their nice increment (0..19)
   int control_workers = 2;          // unary RPCs (store, tables, batch lifts)
-  int rpc_threads = 2;              // completion queues, one thread each (1..64)
   int calibration_frames = 120;     // default window: ~2 s at 60 Hz
   int max_message_bytes = 4 << 20;  // larger requests: RESOURCE_EXHAUSTED
   int max_write_queue = 32;
@@ -44,8 +41,7 @@ struct ServerOptions {
   absl::Duration keepalive_time = absl::Seconds(30);  // server pings idle connections
   bool echo = false;                                  // answer frames without lifting (baseline)
   LogLevel log_level = LogLevel::kInfo;
-  // Lift on the queue thread that read the frame when the session is idle
-  // and lifts quickly (SessionEnv).
+  // Lift on the reactor thread when the session is idle (SessionEnv).
   bool lift_inline = true;
   absl::Duration test_lift_delay = absl::ZeroDuration();  // tests only
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();  // tests only
@@ -85,10 +81,6 @@ class HandliftServer {
 
  private:
   explicit HandliftServer(const ServerOptions& options) : options_(options) {}
-  // Stops requesting calls, shuts gRPC down (cancelling what is left at
-  // `grpc_deadline`), stops the pools, waits for the last call and shuts the
-  // queues down.
-  void StopGrpc(absl::Time grpc_deadline);
 
   const ServerOptions options_;
   std::unique_ptr<Metrics> metrics_;
@@ -100,9 +92,7 @@ class HandliftServer {
   SessionEnv env_;
   std::unique_ptr<SessionRegistry> registry_;
   std::unique_ptr<HandLiftService> service_;
-  std::unique_ptr<HealthService> health_;
   std::unique_ptr<grpc::Server> grpc_server_;
-  std::unique_ptr<CompletionQueueThreads> queues_;  // after grpc_server_: destroyed first
   int port_ = 0;
   int metrics_port_ = 0;
 

@@ -37,48 +37,32 @@ absl::Status Invalid(absl::string_view field, absl::string_view what) {
 
 // ---------------------------------------------------------------------------
 // One Stream RPC. Also the session's FrameSink: kept alive by shared_ptr
-// (gRPC's reference, self_, is dropped once gRPC has handed back the call's
-// last event; sessions and queued frames may hold theirs a little longer,
-// and then find the stream done).
+// (gRPC's reference is dropped in OnDone; sessions and queued frames may
+// hold theirs a little longer, and then find the stream finished).
 //
-// Its events run on its queue's thread; Send, Dropped and EndStream come
-// from any thread. Each state change computes the next operation under mu_
-// (NextOpLocked) and starts it outside (RunOp): gRPC never runs an event
-// inline, but the lock need not be held across the call into gRPC.
-class StreamCall final : public FrameSink, public std::enable_shared_from_this<StreamCall> {
+// gRPC may run a reaction inline, on the thread that calls StartWrite or
+// Finish, so those calls are made after mu_ is released: each state change
+// computes the next operation under the lock (NextOpLocked) and runs it
+// outside (RunOp).
+class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::PoseOut>,
+                            public FrameSink,
+                            public std::enable_shared_from_this<StreamReactor> {
  public:
-  StreamCall(HandLiftService* service, grpc::ServerCompletionQueue* cq)
-      : service_(service), cq_(cq), rw_(&ctx_) {}
-
-  // Requests the call. Once, right after construction.
-  void Request() {
-    self_ = shared_from_this();
-    ctx_.AsyncNotifyWhenDone(&done_event_);
-    service_->RequestStream(&ctx_, &rw_, cq_, cq_, &requested_event_);
-  }
-
-  // --- gRPC events ----------------------------------------------------------
-
-  void OnRequested(bool ok) {
-    if (!ok) {
-      // Never started (the server is shutting down): no other event comes.
-      self_.reset();
-      return;
-    }
-    if (service_->accepting()) service_->RequestStreamCall(cq_);
-    auto keep = shared_from_this();
-    peer_ = ctx_.peer();
+  StreamReactor(HandLiftService* service, grpc::CallbackServerContext* ctx)
+      : service_(service), ctx_(ctx), peer_(ctx->peer()) {
     service_->env()->metrics->StreamOpened();
     service_->RpcStarted();
-    {
-      absl::MutexLock lock(&mu_);
-      started_ = true;
-    }
+  }
+
+  // Called once, right after construction.
+  void Start(std::shared_ptr<StreamReactor> self) {
+    self_ = std::move(self);
+    auto keep = self_;
     if (service_->draining()) {
       EndStream(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
       return;
     }
-    const auto& md = ctx_.client_metadata();
+    const auto& md = ctx_->client_metadata();
     auto id_it = md.find(kSessionIdKey);
     if (id_it != md.end()) {
       auto token_it = md.find(kResumeTokenKey);
@@ -100,10 +84,12 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
         return;
       }
     }
-    StartRead();
+    StartRead(&request_);
   }
 
-  void OnReadDone(bool ok) {
+  // --- gRPC reactions -------------------------------------------------------
+
+  void OnReadDone(bool ok) override {
     auto keep = shared_from_this();
     if (!ok) {
       // Client half-closed (or the call broke): answer what is in flight,
@@ -111,84 +97,12 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
       Op op;
       {
         absl::MutexLock lock(&mu_);
-        --ops_;
         reads_done_ = true;
         op = NextOpLocked();
       }
       RunOp(op);
-      MaybeDone();
       return;
     }
-    {
-      absl::MutexLock lock(&mu_);
-      --ops_;
-    }
-    OnFrame();
-  }
-
-  void OnWriteDone(bool ok) {
-    auto keep = shared_from_this();
-    Op op;
-    {
-      absl::MutexLock lock(&mu_);
-      --ops_;
-      writing_ = false;
-      if (!ok) {
-        broken_ = true;  // the client is gone; the done event follows
-        queue_.clear();
-      }
-      op = NextOpLocked();
-    }
-    RunOp(op);
-    MaybeDone();
-  }
-
-  void OnFinishDone(bool) {
-    auto keep = shared_from_this();
-    {
-      absl::MutexLock lock(&mu_);
-      --ops_;
-    }
-    MaybeDone();
-  }
-
-  // The call is over: finished, or cancelled (the client went away or gave
-  // up, or the server's shutdown deadline passed).
-  void OnCallDone(bool) {
-    auto keep = shared_from_this();
-    Op op;
-    {
-      absl::MutexLock lock(&mu_);
-      call_over_ = true;
-      if (ctx_.IsCancelled()) {
-        broken_ = true;
-        queue_.clear();
-      }
-      op = NextOpLocked();
-    }
-    RunOp(op);
-    MaybeDone();
-  }
-
- private:
-  struct Event final : CqEvent {
-    Event(StreamCall* c, void (StreamCall::*f)(bool)) : call(c), on(f) {}
-    void OnEvent(bool ok) override { (call->*on)(ok); }
-    StreamCall* call;
-    void (StreamCall::*on)(bool);
-  };
-
-  void StartRead() {
-    {
-      absl::MutexLock lock(&mu_);
-      ++ops_;
-    }
-    rw_.Read(&request_, &read_event_);
-  }
-
-  // A frame was read (request_).
-  void OnFrame() {
-    auto keep = shared_from_this();
     const int64_t receive_ns = absl::GetCurrentTimeNanos();
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
@@ -205,7 +119,7 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
                     Invalid("attach.session_id",
                             absl::StrCat("this stream is attached to session ", session->id(),
                                          ", not ", request_.attach().session_id())));
-        StartRead();
+        StartRead(&request_);
         return;
       }
       if (request_.keypoints_size() == 0) {
@@ -218,7 +132,7 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
         ack.set_server_send_time_ns(absl::GetCurrentTimeNanos());
         AddOutstanding();
         Send(std::move(ack));
-        StartRead();
+        StartRead(&request_);
         return;
       }
     }
@@ -240,24 +154,48 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
       frame.keypoints = *std::move(keypoints);
       AddOutstanding();
       if (session->Submit(keep, std::move(frame))) {
-        // Lifted here, after the read is re-armed: with more than one queue
-        // thread, a frame arriving during the lift takes the session's
-        // newest-frame-wins slot instead of queueing behind it in gRPC.
-        StartRead();
+        // Lifted here, after the read is re-armed: a frame arriving during
+        // the lift takes the session's newest-frame-wins slot instead of
+        // queueing behind it in gRPC.
+        StartRead(&request_);
         session->LiftClaimed();
         return;
       }
     }
-    StartRead();
+    StartRead(&request_);
   }
 
-  // Once the call has started, is over and gRPC has handed back every
-  // operation (the callback API's OnDone).
-  void MaybeDone() {
+  void OnWriteDone(bool ok) override {
+    auto keep = shared_from_this();
+    Op op;
+    {
+      absl::MutexLock lock(&mu_);
+      writing_ = false;
+      if (!ok) {
+        broken_ = true;  // the client is gone; the cancellation follows
+        queue_.clear();
+      }
+      op = NextOpLocked();
+    }
+    RunOp(op);
+  }
+
+  void OnCancel() override {
+    auto keep = shared_from_this();
+    Op op;
+    {
+      absl::MutexLock lock(&mu_);
+      broken_ = true;
+      queue_.clear();
+      op = NextOpLocked();
+    }
+    RunOp(op);
+  }
+
+  void OnDone() override {
     std::shared_ptr<Session> session;
     {
       absl::MutexLock lock(&mu_);
-      if (!started_ || !call_over_ || ops_ > 0 || done_) return;
       done_ = true;
       session = session_;
     }
@@ -267,11 +205,10 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
     }
     service_->env()->metrics->StreamClosed();
     service_->RpcDone();
-    // Events hold their own reference (`keep`) until they return.
-    self_.reset();
+    std::shared_ptr<StreamReactor> self = std::move(self_);
+    // `this` may be destroyed when `self` goes out of scope: nothing after.
   }
 
- public:
   // --- FrameSink ------------------------------------------------------------
 
   int Send(v1::PoseOut reply) override {
@@ -334,14 +271,8 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
     if (id.empty()) return Invalid("session_id", "required");
     // A call cancelled before we got to it (a client that gave up on it and
     // resumed on a newer stream) must not take the session from the newer
-    // stream, whose attach may have run first. On this API a cancellation
-    // is known once its event has run (OnCallDone): a cancellation still
-    // queued behind this event is not seen; numbered streams
-    // (kStreamNumberKey) are ordered regardless.
-    {
-      absl::MutexLock lock(&mu_);
-      if (broken_) return absl::CancelledError("the call was cancelled before it attached");
-    }
+    // stream, whose attach gRPC may have dispatched first.
+    if (ctx_->IsCancelled()) return absl::CancelledError("the call was cancelled before it attached");
     auto session = service_->registry()->Find(id, token);
     if (!session.ok()) return session.status();
     auto previous = (*session)->Attach(shared_from_this(), stream_number);
@@ -368,10 +299,9 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
   // The next gRPC operation due, if any; marks it started.
   Op NextOpLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     Op op;
-    if (!started_ || finished_ || done_ || writing_) return op;
+    if (finished_ || done_ || writing_) return op;
     if (!queue_.empty() && !broken_) {
       writing_ = true;
-      ++ops_;
       // The last reply written gives its Pose back for the next lift.
       if (PosePool* pool = service_->env()->pose_pool; pool != nullptr && writing_msg_.has_pose()) {
         pool->Put(std::unique_ptr<v1::Pose>(writing_msg_.release_pose()));
@@ -392,7 +322,6 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
       return op;
     }
     finished_ = true;
-    ++ops_;
     op.kind = Op::kFinish;
     return op;
   }
@@ -401,25 +330,18 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
     // writing_msg_ is not touched while writing_ is set, so it is safe to
     // read without the lock here.
     if (op.kind == Op::kWrite) {
-      rw_.Write(writing_msg_, &write_event_);
+      StartWrite(&writing_msg_);
     } else if (op.kind == Op::kFinish) {
-      rw_.Finish(op.status, &finish_event_);
+      Finish(op.status);
     }
   }
 
   HandLiftService* const service_;
-  grpc::ServerCompletionQueue* const cq_;
-  grpc::ServerContext ctx_;
-  grpc::ServerAsyncReaderWriter<v1::PoseOut, v1::FrameIn> rw_;
-  std::string peer_;         // set when the call arrives
-  v1::FrameIn request_;      // only touched by the read events
+  grpc::CallbackServerContext* const ctx_;
+  const std::string peer_;
+  v1::FrameIn request_;      // only touched by the read reactions
   v1::PoseOut writing_msg_;  // the reply being written (owned by writing_)
-  Event requested_event_{this, &StreamCall::OnRequested};
-  Event read_event_{this, &StreamCall::OnReadDone};
-  Event write_event_{this, &StreamCall::OnWriteDone};
-  Event finish_event_{this, &StreamCall::OnFinishDone};
-  Event done_event_{this, &StreamCall::OnCallDone};
-  std::shared_ptr<StreamCall> self_;  // gRPC's reference
+  std::shared_ptr<StreamReactor> self_;
 
   absl::Mutex mu_;
   std::shared_ptr<Session> session_ ABSL_GUARDED_BY(mu_);
@@ -427,11 +349,8 @@ class StreamCall final : public FrameSink, public std::enable_shared_from_this<S
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
   bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
   bool broken_ ABSL_GUARDED_BY(mu_) = false;
-  bool started_ ABSL_GUARDED_BY(mu_) = false;    // the request arrived
-  bool finished_ ABSL_GUARDED_BY(mu_) = false;   // Finish started
-  bool call_over_ ABSL_GUARDED_BY(mu_) = false;  // OnCallDone ran
-  bool done_ ABSL_GUARDED_BY(mu_) = false;       // MaybeDone's work ran
-  int ops_ ABSL_GUARDED_BY(mu_) = 0;             // reads, writes, finish in gRPC
+  bool finished_ ABSL_GUARDED_BY(mu_) = false;
+  bool done_ ABSL_GUARDED_BY(mu_) = false;
   std::optional<grpc::Status> finish_status_ ABSL_GUARDED_BY(mu_);
   // Frames handed to the session and not yet answered or dropped.
   int outstanding_ ABSL_GUARDED_BY(mu_) = 0;
@@ -453,91 +372,31 @@ absl::Status ValidateUserId(absl::string_view user_id, absl::string_view field) 
   return absl::OkStatus();
 }
 
-template <typename Request, typename Response>
-void HandLiftService::Handle(const char* name, Work<Request, Response> work, bool inline_work,
-                             Method<Request, Response>* method) {
-  using Call = UnaryCall<Request, Response>;
-  method->accepting = [this] { return accepting(); };
-  method->handle = [this, name, work, inline_work](Call* call) {
-    RpcStarted();
-    auto run = [this, name, work, call] {
-      absl::Status s = (this->*work)(call->request(), call->response());
-      if (!s.ok()) {
-        env_->metrics->RpcError(name, s.code());
-        Log(s.code() == absl::StatusCode::kInternal ? LogLevel::kError : LogLevel::kInfo,
-            "rpc_error", {{"method", name}, {"status", s.ToString()}});
-      }
-      call->Finish(ToGrpcStatus(s));
-      RpcDone();
-    };
-    if (inline_work) {
-      run();
-    } else if (!control_pool_->Post(run)) {
-      call->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
-      RpcDone();
-    }
-  };
-}
-
 HandLiftService::HandLiftService(const SessionEnv* env, WorkerPool* control_pool,
                                  SessionRegistry* registry, ServiceOptions options)
-    : env_(env), control_pool_(control_pool), registry_(registry), options_(std::move(options)) {
-  // The generated Request<Name> methods, each with its queue as both the
-  // call's and the notification queue.
-  open_session_.request = [this](grpc::ServerContext* ctx, v1::OpenSessionRequest* req,
-                                 grpc::ServerAsyncResponseWriter<v1::OpenSessionResponse>* w,
-                                 grpc::ServerCompletionQueue* cq,
-                                 void* tag) { RequestOpenSession(ctx, req, w, cq, cq, tag); };
-  close_session_.request = [this](grpc::ServerContext* ctx, v1::CloseSessionRequest* req,
-                                  grpc::ServerAsyncResponseWriter<v1::CloseSessionResponse>* w,
-                                  grpc::ServerCompletionQueue* cq,
-                                  void* tag) { RequestCloseSession(ctx, req, w, cq, cq, tag); };
-  get_session_.request = [this](grpc::ServerContext* ctx, v1::GetSessionRequest* req,
-                                grpc::ServerAsyncResponseWriter<v1::SessionInfo>* w,
-                                grpc::ServerCompletionQueue* cq,
-                                void* tag) { RequestGetSession(ctx, req, w, cq, cq, tag); };
-  lift_.request = [this](grpc::ServerContext* ctx, v1::LiftRequest* req,
-                         grpc::ServerAsyncResponseWriter<v1::LiftResponse>* w,
-                         grpc::ServerCompletionQueue* cq,
-                         void* tag) { RequestLift(ctx, req, w, cq, cq, tag); };
-  get_profile_.request = [this](grpc::ServerContext* ctx, v1::GetProfileRequest* req,
-                                grpc::ServerAsyncResponseWriter<v1::GetProfileResponse>* w,
-                                grpc::ServerCompletionQueue* cq,
-                                void* tag) { RequestGetProfile(ctx, req, w, cq, cq, tag); };
-  put_profile_.request = [this](grpc::ServerContext* ctx, v1::PutProfileRequest* req,
-                                grpc::ServerAsyncResponseWriter<v1::PutProfileResponse>* w,
-                                grpc::ServerCompletionQueue* cq,
-                                void* tag) { RequestPutProfile(ctx, req, w, cq, cq, tag); };
-  delete_profile_.request = [this](grpc::ServerContext* ctx, v1::DeleteProfileRequest* req,
-                                   grpc::ServerAsyncResponseWriter<v1::DeleteProfileResponse>* w,
-                                   grpc::ServerCompletionQueue* cq,
-                                   void* tag) { RequestDeleteProfile(ctx, req, w, cq, cq, tag); };
-  // GetSession is cheap and never blocks: answered on the queue's thread.
-  // The others may touch the store, build lookup tables or lift batches.
-  Handle("OpenSession", &HandLiftService::DoOpenSession, false, &open_session_);
-  Handle("CloseSession", &HandLiftService::DoCloseSession, false, &close_session_);
-  Handle("GetSession", &HandLiftService::DoGetSession, true, &get_session_);
-  Handle("Lift", &HandLiftService::DoLift, false, &lift_);
-  Handle("GetProfile", &HandLiftService::DoGetProfile, false, &get_profile_);
-  Handle("PutProfile", &HandLiftService::DoPutProfile, false, &put_profile_);
-  Handle("DeleteProfile", &HandLiftService::DoDeleteProfile, false, &delete_profile_);
-}
+    : env_(env), control_pool_(control_pool), registry_(registry), options_(std::move(options)) {}
 
-void HandLiftService::Serve(const std::vector<grpc::ServerCompletionQueue*>& queues) {
-  for (grpc::ServerCompletionQueue* cq : queues) {
-    UnaryCall<v1::OpenSessionRequest, v1::OpenSessionResponse>::RequestOn(&open_session_, cq);
-    UnaryCall<v1::CloseSessionRequest, v1::CloseSessionResponse>::RequestOn(&close_session_, cq);
-    UnaryCall<v1::GetSessionRequest, v1::SessionInfo>::RequestOn(&get_session_, cq);
-    UnaryCall<v1::LiftRequest, v1::LiftResponse>::RequestOn(&lift_, cq);
-    UnaryCall<v1::GetProfileRequest, v1::GetProfileResponse>::RequestOn(&get_profile_, cq);
-    UnaryCall<v1::PutProfileRequest, v1::PutProfileResponse>::RequestOn(&put_profile_, cq);
-    UnaryCall<v1::DeleteProfileRequest, v1::DeleteProfileResponse>::RequestOn(&delete_profile_, cq);
-    RequestStreamCall(cq);
+grpc::ServerUnaryReactor* HandLiftService::RunUnary(grpc::CallbackServerContext* ctx,
+                                                    const char* method,
+                                                    absl::AnyInvocable<absl::Status() &&> work) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  Metrics* metrics = env_->metrics;
+  RpcStarted();
+  auto task = [this, reactor, method, metrics, work = std::move(work)]() mutable {
+    absl::Status s = std::move(work)();
+    if (!s.ok()) {
+      metrics->RpcError(method, s.code());
+      Log(s.code() == absl::StatusCode::kInternal ? LogLevel::kError : LogLevel::kInfo, "rpc_error",
+          {{"method", method}, {"status", s.ToString()}});
+    }
+    reactor->Finish(ToGrpcStatus(s));
+    RpcDone();
+  };
+  if (!control_pool_->Post(std::move(task))) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
+    RpcDone();
   }
-}
-
-void HandLiftService::RequestStreamCall(grpc::ServerCompletionQueue* cq) {
-  std::make_shared<StreamCall>(this, cq)->Request();
+  return reactor;
 }
 
 void HandLiftService::RpcStarted() {
@@ -687,27 +546,56 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
   return absl::OkStatus();
 }
 
-absl::Status HandLiftService::DoCloseSession(const v1::CloseSessionRequest& req,
-                                             v1::CloseSessionResponse* resp) {
-  if (req.session_id().empty()) return Invalid("session_id", "required");
-  auto session =
-      registry_->Remove(req.session_id(), req.resume_token(), grpc::Status::OK, "closed");
-  if (!session.ok()) return session.status();
-  *resp->mutable_final_info() = (*session)->Info();
-  Log(LogLevel::kInfo, "session_close",
-      {{"session", req.session_id()},
-       {"frames", resp->final_info().frames_received()},
-       {"dropped", resp->final_info().frames_dropped()}});
-  return absl::OkStatus();
+grpc::ServerUnaryReactor* HandLiftService::OpenSession(grpc::CallbackServerContext* ctx,
+                                                       const v1::OpenSessionRequest* req,
+                                                       v1::OpenSessionResponse* resp) {
+  return RunUnary(ctx, "OpenSession", [this, req, resp] { return DoOpenSession(*req, resp); });
 }
 
-absl::Status HandLiftService::DoGetSession(const v1::GetSessionRequest& req,
-                                           v1::SessionInfo* resp) {
-  if (req.session_id().empty()) return Invalid("session_id", "required");
-  auto session = registry_->Find(req.session_id(), req.resume_token());
-  if (!session.ok()) return session.status();
-  *resp = (*session)->Info();
-  return absl::OkStatus();
+grpc::ServerUnaryReactor* HandLiftService::CloseSession(grpc::CallbackServerContext* ctx,
+                                                        const v1::CloseSessionRequest* req,
+                                                        v1::CloseSessionResponse* resp) {
+  return RunUnary(ctx, "CloseSession", [this, req, resp]() -> absl::Status {
+    if (req->session_id().empty()) return Invalid("session_id", "required");
+    auto session =
+        registry_->Remove(req->session_id(), req->resume_token(), grpc::Status::OK, "closed");
+    if (!session.ok()) return session.status();
+    *resp->mutable_final_info() = (*session)->Info();
+    Log(LogLevel::kInfo, "session_close",
+        {{"session", req->session_id()},
+         {"frames", resp->final_info().frames_received()},
+         {"dropped", resp->final_info().frames_dropped()}});
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* HandLiftService::GetSession(grpc::CallbackServerContext* ctx,
+                                                      const v1::GetSessionRequest* req,
+                                                      v1::SessionInfo* resp) {
+  // Cheap and non-blocking: answered on the gRPC thread.
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  absl::Status s;
+  if (req->session_id().empty()) {
+    s = Invalid("session_id", "required");
+  } else {
+    auto session = registry_->Find(req->session_id(), req->resume_token());
+    if (session.ok()) {
+      *resp = (*session)->Info();
+    } else {
+      s = session.status();
+    }
+  }
+  if (!s.ok()) env_->metrics->RpcError("GetSession", s.code());
+  reactor->Finish(ToGrpcStatus(s));
+  return reactor;
+}
+
+grpc::ServerBidiReactor<v1::FrameIn, v1::PoseOut>* HandLiftService::Stream(
+    grpc::CallbackServerContext* ctx) {
+  auto reactor = std::make_shared<StreamReactor>(this, ctx);
+  StreamReactor* raw = reactor.get();
+  raw->Start(std::move(reactor));
+  return raw;
 }
 
 absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftResponse* resp) {
@@ -776,42 +664,57 @@ absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftRespons
   return absl::OkStatus();
 }
 
-absl::Status HandLiftService::DoGetProfile(const v1::GetProfileRequest& req,
-                                           v1::GetProfileResponse* resp) {
-  if (auto s = ValidateUserId(req.user_id(), "user_id"); !s.ok()) return s;
-  auto stored = env_->store->Get(req.user_id());
-  if (!stored.ok()) {
-    if (!absl::IsNotFound(stored.status())) env_->metrics->StoreError("get");
-    return stored.status();
-  }
-  ProfileToProto(stored->profile, resp->mutable_profile());
-  resp->set_updated_time_ns(stored->updated_time_ns);
-  return absl::OkStatus();
+grpc::ServerUnaryReactor* HandLiftService::Lift(grpc::CallbackServerContext* ctx,
+                                                const v1::LiftRequest* req,
+                                                v1::LiftResponse* resp) {
+  return RunUnary(ctx, "Lift", [this, req, resp] { return DoLift(*req, resp); });
 }
 
-absl::Status HandLiftService::DoPutProfile(const v1::PutProfileRequest& req,
-                                           v1::PutProfileResponse*) {
-  if (auto s = ValidateUserId(req.user_id(), "user_id"); !s.ok()) return s;
-  if (!req.has_profile()) return Invalid("profile", "required");
-  auto profile = ProfileFromProto(req.profile(), Handedness::kRight, "profile");
-  if (!profile.ok()) return profile.status();
-  if (absl::Status s = env_->store->Put(req.user_id(), *profile); !s.ok()) {
-    env_->metrics->StoreError("put");
-    return s;
-  }
-  return absl::OkStatus();
+grpc::ServerUnaryReactor* HandLiftService::GetProfile(grpc::CallbackServerContext* ctx,
+                                                      const v1::GetProfileRequest* req,
+                                                      v1::GetProfileResponse* resp) {
+  return RunUnary(ctx, "GetProfile", [this, req, resp]() -> absl::Status {
+    if (auto s = ValidateUserId(req->user_id(), "user_id"); !s.ok()) return s;
+    auto stored = env_->store->Get(req->user_id());
+    if (!stored.ok()) {
+      if (!absl::IsNotFound(stored.status())) env_->metrics->StoreError("get");
+      return stored.status();
+    }
+    ProfileToProto(stored->profile, resp->mutable_profile());
+    resp->set_updated_time_ns(stored->updated_time_ns);
+    return absl::OkStatus();
+  });
 }
 
-absl::Status HandLiftService::DoDeleteProfile(const v1::DeleteProfileRequest& req,
-                                              v1::DeleteProfileResponse* resp) {
-  if (auto s = ValidateUserId(req.user_id(), "user_id"); !s.ok()) return s;
-  auto existed = env_->store->Delete(req.user_id());
-  if (!existed.ok()) {
-    env_->metrics->StoreError("delete");
-    return existed.status();
-  }
-  resp->set_existed(*existed);
-  return absl::OkStatus();
+grpc::ServerUnaryReactor* HandLiftService::PutProfile(grpc::CallbackServerContext* ctx,
+                                                      const v1::PutProfileRequest* req,
+                                                      v1::PutProfileResponse*) {
+  return RunUnary(ctx, "PutProfile", [this, req]() -> absl::Status {
+    if (auto s = ValidateUserId(req->user_id(), "user_id"); !s.ok()) return s;
+    if (!req->has_profile()) return Invalid("profile", "required");
+    auto profile = ProfileFromProto(req->profile(), Handedness::kRight, "profile");
+    if (!profile.ok()) return profile.status();
+    if (absl::Status s = env_->store->Put(req->user_id(), *profile); !s.ok()) {
+      env_->metrics->StoreError("put");
+      return s;
+    }
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* HandLiftService::DeleteProfile(grpc::CallbackServerContext* ctx,
+                                                         const v1::DeleteProfileRequest* req,
+                                                         v1::DeleteProfileResponse* resp) {
+  return RunUnary(ctx, "DeleteProfile", [this, req, resp]() -> absl::Status {
+    if (auto s = ValidateUserId(req->user_id(), "user_id"); !s.ok()) return s;
+    auto existed = env_->store->Delete(req->user_id());
+    if (!existed.ok()) {
+      env_->metrics->StoreError("delete");
+      return existed.status();
+    }
+    resp->set_existed(*existed);
+    return absl::OkStatus();
+  });
 }
 
 }  // namespace handlift::server

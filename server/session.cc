@@ -33,7 +33,6 @@ Session::Session(const SessionEnv* env, SessionParams params, Lifter lifter)
   calibration_state_ =
       calibrator_ ? v1::CALIBRATION_STATE_CALIBRATING : v1::CALIBRATION_STATE_TRACKING;
   calibration_progress_ = calibrator_ ? 0.0f : 1.0f;
-  last_process_time_ = env_->test_lift_delay;
   Touch();
 }
 
@@ -152,7 +151,7 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
           ++frames_dropped_;
         }
         waiting_ = Work{sink, std::move(frame)};
-      } else if (env_->lift_inline && last_process_time_ <= env_->max_inline_lift) {
+      } else if (env_->lift_inline) {
         in_flight_ = true;
         claimed_ = Work{sink, std::move(frame)};
         claimed = true;
@@ -177,7 +176,7 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
   }
   env_->metrics->FrameReceived();
   if (echo_) {
-    // Baseline mode: the same messages, answered on the queue's thread
+    // Baseline mode: the same messages, answered on the reactor's thread
     // without lifting.
     v1::PoseOut out;
     out.set_seq(frame.seq);
@@ -251,7 +250,6 @@ void Session::Process(Work work) {
     calibrate_this = calibration_state_ == v1::CALIBRATION_STATE_CALIBRATING &&
                      !calibration_window_closed_ && !draining_ && !closed_;
   }
-  const absl::Time start = absl::Now();
   if (env_->test_lift_delay > absl::ZeroDuration()) absl::SleepFor(env_->test_lift_delay);
 
   const absl::Time t0 = absl::Now();
@@ -324,7 +322,6 @@ void Session::Process(Work work) {
   std::optional<Work> next;
   {
     absl::MutexLock lock(&mu_);
-    last_process_time_ = absl::Now() - start;
     frames_dropped_ += discarded;
     if (waiting_) {
       next = std::move(waiting_);

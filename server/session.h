@@ -3,10 +3,10 @@
 // while calibrating, and counters. Owned by the SessionRegistry; frames come
 // from the stream attached to it (a FrameSink), replies go back to it.
 //
-// Threading: Submit() is called from gRPC queue threads and returns at
+// Threading: Submit() is called from gRPC reactor threads and returns at
 // once. At most one frame per session is lifted at a time: on the calling
-// queue thread when the session was idle, inline lifts are on (the default;
-// see LiftClaimed()) and its last lift was quick, else on the lift pool. A frame arriving while
+// reactor thread when the session was idle and inline lifts are on (the
+// default; see LiftClaimed()), else on the lift pool. A frame arriving while
 // one is in flight waits in a slot of depth one, and a newer one replaces it
 // (a drop, counted and reported); the waiting frame is lifted on the pool.
 // Calibration frames are fed to the calibrator, and Solve() runs, on the
@@ -72,17 +72,11 @@ struct SessionEnv {
   // frame to the calibrator (makes a backlog of collected frames
   // observable). Zero in production.
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();
-  // Lift a frame on the queue thread that read it when its session has
-  // none in flight, rather than handing it to the lift pool: saves the two
-  // thread hand-offs per frame (13 us of server CPU per frame in the
+  // Lift a frame on the reactor thread that received it when its session
+  // has none in flight, rather than handing it to the lift pool: saves the
+  // two thread hand-offs per frame (13 us of server CPU per frame in the
   // closed-loop load test, docs/performance.md).
   bool lift_inline = true;
-  // ...but only while the session's last lift took at most this long. An
-  // inline lift holds up the stream's next read (and every call on that
-  // queue): a frame arriving meanwhile cannot take the newest-frame-wins
-  // slot, so a slow lifter would answer a flooding client's every frame,
-  // each later than the last.
-  absl::Duration max_inline_lift = absl::Milliseconds(1);
 };
 
 struct SessionParams {
@@ -206,9 +200,6 @@ class Session : public std::enable_shared_from_this<Session> {
   bool closed_ ABSL_GUARDED_BY(mu_) = false;
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
-  // How long the last Process() took (the test delay included; it is the
-  // estimate for the first frame).
-  absl::Duration last_process_time_ ABSL_GUARDED_BY(mu_);
   std::optional<Work> waiting_ ABSL_GUARDED_BY(mu_);
   std::optional<Work> claimed_ ABSL_GUARDED_BY(mu_);  // for LiftClaimed()
 

@@ -10,7 +10,6 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
-#include "grpc/health/v1/health.grpc.pb.h"
 #include "server/convert.h"
 #include "server_test_util.h"
 
@@ -639,42 +638,6 @@ TEST_F(ServiceTest, GracefulShutdownAnswersInFlightFrames) {
   EXPECT_EQ(replies[0].status().code(), 0);
   EXPECT_EQ(replies[1].seq(), 1u);
   EXPECT_EQ(replies[1].status().code(), 0);
-}
-
-// The server's own grpc.health.v1 (server/health.h): Check of a name never
-// set is NOT_FOUND; Watch sends the status, then the drain's NOT_SERVING,
-// then ends with UNAVAILABLE before gRPC shuts down.
-TEST_F(ServiceTest, HealthWatchFollowsTheDrain) {
-  Start(TestOptions());
-  grpc::Status check;
-  EXPECT_EQ(HealthStatus(ts_->channel, "no.such.Service", &check), -1);
-  EXPECT_EQ(check.error_code(), grpc::StatusCode::NOT_FOUND);
-  EXPECT_THAT(check.error_message(), HasSubstr("no.such.Service"));
-
-  auto health = grpc::health::v1::Health::NewStub(ts_->channel);
-  grpc::ClientContext unknown_ctx, ctx;
-  unknown_ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
-  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
-  grpc::health::v1::HealthCheckRequest unknown_req, req;
-  unknown_req.set_service("no.such.Service");
-  req.set_service("handlift.v1.HandLift");
-  auto unknown = health->Watch(&unknown_ctx, unknown_req);
-  auto watch = health->Watch(&ctx, req);
-  grpc::health::v1::HealthCheckResponse resp;
-  ASSERT_TRUE(unknown->Read(&resp));
-  EXPECT_EQ(resp.status(), grpc::health::v1::HealthCheckResponse::SERVICE_UNKNOWN);
-  ASSERT_TRUE(watch->Read(&resp));
-  EXPECT_EQ(resp.status(), grpc::health::v1::HealthCheckResponse::SERVING);
-
-  std::thread shutdown([&] { ts_->server->Shutdown(absl::Seconds(5)); });
-  ASSERT_TRUE(watch->Read(&resp));
-  EXPECT_EQ(resp.status(), grpc::health::v1::HealthCheckResponse::NOT_SERVING);
-  EXPECT_FALSE(watch->Read(&resp));
-  grpc::Status s = watch->Finish();
-  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAVAILABLE) << s.error_message();
-  EXPECT_FALSE(unknown->Read(&resp));
-  EXPECT_EQ(unknown->Finish().error_code(), grpc::StatusCode::UNAVAILABLE);
-  shutdown.join();
 }
 
 TEST_F(ServiceTest, MetricsHealthAndEcho) {
