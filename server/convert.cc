@@ -322,11 +322,27 @@ void EchoPoseToProto(const Keypoints2D& keypoints, const CameraIntrinsics& camer
     v->set_y(p.y());
     v->set_z(p.z());
   }
-  out->mutable_hand_rotation()->set_w(1);
-  out->mutable_relative_rotation()->set_w(1);
+  // Stand-ins for every other field a lift sets, none at its proto default:
+  // proto3 leaves defaults off the wire, and identity rotations, zero thumb
+  // angles, no flags, no iterations and no residual made the echo's Pose 87
+  // bytes (10 %) smaller than a lifted one. (A 120-degree turn about (1, 1, 1): every quaternion
+  // component is non-zero.)
+  for (v1::Quaternion* q : {out->mutable_hand_rotation(), out->mutable_relative_rotation()}) {
+    q->set_w(0.5);
+    q->set_x(0.5);
+    q->set_y(0.5);
+    q->set_z(0.5);
+  }
   *out->mutable_wrist() = out->joints(0);
   for (int i = 0; i < 15; ++i) out->add_theta_rad(0);
   for (int i = 0; i < kNumFingers; ++i) out->add_gamma_rad(0);
+  out->set_thumb_tau_rad(0.5);
+  out->set_thumb_spread_rad(0.5);
+  // A bit no PoseFlag uses (the highest is bit 18, TRACKED), of the same
+  // varint length as a tracked frame's flags: an echo reply claims nothing.
+  out->set_flags(1u << 20);
+  out->set_iterations(3);
+  out->set_residual_px(1.0);
 }
 
 }  // namespace handlift::server

@@ -52,8 +52,9 @@ absl::StatusOr<Keypoints2D> KeypointsFromProto(const v1::FrameIn& frame);
 void LiftResultToProto(const LiftResult& in, v1::Pose* out);
 
 // The echo baseline's stand-in for a lift: a pose message of the same shape
-// and size as a real one (each joint on its pixel's ray at 0.5 m, identity
-// rotations, zero angles), at a fraction of the cost. Not a hand.
+// and size as a real one (each joint on its pixel's ray at 0.5 m, fixed
+// stand-ins for the rotations, angles, flags and counts), at a fraction of
+// the cost. Not a hand.
 void EchoPoseToProto(const Keypoints2D& keypoints, const CameraIntrinsics& camera, v1::Pose* out);
 
 // Unit quaternion (w >= 0) of a rotation matrix.

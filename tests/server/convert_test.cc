@@ -6,6 +6,9 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "handlift/core/lifter.h"
+#include "handlift/core/synth.h"
+
 namespace handlift::server {
 namespace {
 
@@ -166,6 +169,35 @@ TEST(ConvertTest, KeypointErrorsNameTheField) {
     f.mutable_keypoints(kMiddleMcp)->set_confidence(0.0f);
     EXPECT_THAT(KeypointsFromProto(f).status().message(),
                 HasSubstr("missing required joint 9 (middle_mcp)"));
+  }
+}
+
+// The echo baseline pays what the service pays for the message: its Pose is
+// as long on the wire as a lifted frame's (proto3 leaves default values
+// out, so stand-ins at their defaults would make it shorter).
+TEST(ConvertTest, EchoPoseIsAsLongAsALiftedOne) {
+  SynthOptions o;
+  o.seed = 3;
+  o.frames = 30;
+  auto seq = MakeSequence(o);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile));
+  ASSERT_TRUE(lifter.ok()) << lifter.status();
+  SequenceLifter sequence(*lifter);
+  for (const Joints3& joints : seq->joints) {
+    Keypoints2D k;
+    for (int j = 0; j < kNumJoints; ++j) {
+      // Off the exact projection by a pixel, as a detector's would be.
+      k.Set(j, seq->camera.Project(joints[j]) + Eigen::Vector2d(1.0, -1.0));
+    }
+    auto r = sequence.Lift(k, seq->camera);
+    ASSERT_TRUE(r.ok()) << r.status();
+    v1::Pose lifted, echo;
+    LiftResultToProto(*r, &lifted);
+    EchoPoseToProto(k, seq->camera, &echo);
+    // Varint fields (flags, iterations) may differ by a byte or two.
+    EXPECT_NEAR(static_cast<double>(echo.ByteSizeLong()),
+                static_cast<double>(lifted.ByteSizeLong()), 4.0);
   }
 }
 
