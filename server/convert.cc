@@ -325,8 +325,8 @@ void EchoPoseToProto(const Keypoints2D& keypoints, const CameraIntrinsics& camer
   // Stand-ins for every other field a lift sets, none at its proto default:
   // proto3 leaves defaults off the wire, and identity rotations, zero thumb
   // angles, no flags, no iterations and no residual made the echo's Pose 87
-  // bytes (10 %) smaller than a lifted one. (A 120-degree turn about (1, 1, 1): every quaternion
-  // component is non-zero.)
+  // bytes (10 %) smaller than a lifted one. The rotations are a 120-degree
+  // turn about (1, 1, 1), whose quaternion components are all non-zero.
   for (v1::Quaternion* q : {out->mutable_hand_rotation(), out->mutable_relative_rotation()}) {
     q->set_w(0.5);
     q->set_x(0.5);
