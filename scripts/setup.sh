@@ -4,7 +4,7 @@
 # rebuilds only what changed. Run as root on Debian 12 (or as a sudoer).
 # Usage: bash scripts/setup.sh                  packages + configure + build
 #        bash scripts/setup.sh --packages-only  packages only
-# Environment: HANDLIFT_BUILD_DIR (default <repo>/build), HANDLIFT_JOBS (default nproc + 1),
+# Environment: HANDLIFT_BUILD_DIR (default <repo>/build), HANDLIFT_JOBS (default nproc),
 #              HANDLIFT_CMAKE_ARGS (extra configure arguments).
 set -euo pipefail
 PACKAGES=(
@@ -32,9 +32,7 @@ fi
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
-# One compile more than cores: a link or a slow header parse leaves a core
-# idle otherwise.
-jobs=${HANDLIFT_JOBS:-$(($(nproc) + 1))}
+jobs=${HANDLIFT_JOBS:-$(nproc)}
 # shellcheck disable=SC2086  # HANDLIFT_CMAKE_ARGS is a list of words
 cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release ${HANDLIFT_CMAKE_ARGS:-} >/dev/null
 cmake --build "$build" -j "$jobs"

@@ -3,15 +3,13 @@
 # build/ and an AddressSanitizer + UndefinedBehaviorSanitizer build in
 # build-asan/. Exits non-zero if anything fails. Run as root on Debian 12.
 # Usage: bash scripts/test.sh
-# Environment: HANDLIFT_JOBS (tests and compiles at a time; default nproc
-#              tests, nproc + 1 compiles), HANDLIFT_BUILD_DIR (default
+# Environment: HANDLIFT_JOBS (default nproc), HANDLIFT_BUILD_DIR (default
 #              <repo>/build), HANDLIFT_ASAN_BUILD_DIR (default <repo>/build-asan),
 #              HANDLIFT_SKIP_ASAN=1 skips the sanitizer pass (quick local runs;
 #              CI runs both).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-jobs=${HANDLIFT_JOBS:-$(nproc)}  # tests at a time
-build_jobs=${HANDLIFT_JOBS:-$(($(nproc) + 1))}  # compiles: one more than cores
+jobs=${HANDLIFT_JOBS:-$(nproc)}
 build=${HANDLIFT_BUILD_DIR:-$root/build}
 asan=${HANDLIFT_ASAN_BUILD_DIR:-$root/build-asan}
 export HANDLIFT_BUILD_DIR=$build
@@ -29,7 +27,7 @@ if [ "${HANDLIFT_SKIP_ASAN:-0}" != 1 ]; then
   # build and run fast enough; asserts stay on (no NDEBUG).
   cmake -S "$root" -B "$asan" -G Ninja -DCMAKE_BUILD_TYPE=Release \
     -DCMAKE_CXX_FLAGS_RELEASE=-O1 -DHANDLIFT_SANITIZE=ON >/dev/null
-  cmake --build "$asan" -j "$build_jobs"
+  cmake --build "$asan" -j "$jobs"
   phase "ASan+UBSan tests"
   # Tests that assert real-time behaviour (no frame dropped at 60 Hz) run in
   # the Release pass only: under the sanitizers every call is several times
