@@ -403,8 +403,18 @@ class SessionImpl final : public Session {
     }
     if (!stream->Write(p->msg)) return false;
     std::lock_guard<std::mutex> lock(mu_);
-    ++stats_.frames_written;
+    CountWrittenLocked(p->seq);
     return true;
+  }
+
+  // The server's answer to a frame can be read before the writer's Write()
+  // has returned, so whichever of the two comes first counts the frame as
+  // written: a caller who holds a frame's pose sees it in frames_written.
+  // One writer writes in seq order, so only the newest frame can be pending.
+  void CountWrittenLocked(uint64_t seq) {
+    if (seq <= last_written_seq_) return;
+    last_written_seq_ = seq;
+    ++stats_.frames_written;
   }
 
   void ReadLoop(Stream* stream) {
@@ -437,6 +447,7 @@ class SessionImpl final : public Session {
           rtt_.Add(pose.rtt.count(),
                    std::max<int64_t>(0, pose.server_send_time_ns - pose.server_receive_time_ns));
         }
+        CountWrittenLocked(pose.seq);
         ++stats_.poses_received;
         if (!pose.ok()) ++stats_.poses_failed;
         stats_.server_frames_dropped =
@@ -494,6 +505,7 @@ class SessionImpl final : public Session {
   grpc::ClientContext* stream_ctx_ = nullptr;
   std::thread::id reader_thread_;
   std::deque<std::pair<uint64_t, SteadyClock::time_point>> inflight_;
+  uint64_t last_written_seq_ = 0;  // the newest frame counted in frames_written
   std::deque<Pose> queue_;
   internal::RttWindow rtt_;
   SessionStats stats_;
