@@ -48,7 +48,6 @@ using calib::FrameObs;
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kDeg = std::numbers::pi / 180;
-constexpr int kPalmJoints[5] = {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp};
 constexpr int kDescJoints[10] = {kThumbMcp, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp,
                                  kThumbTip, kIndexTip, kMiddleTip, kRingTip, kPinkyTip};
 // Frames whose palm pose the lift cannot pin down (§2.4 cases i and iii)
