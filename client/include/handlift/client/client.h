@@ -186,7 +186,7 @@ struct RttStats {
 
 struct SessionStats {
   uint64_t frames_sent = 0;            // accepted by Send()
-  uint64_t frames_written = 0;         // written to the stream
+  uint64_t frames_written = 0;         // written to the stream (counted by the time its pose is)
   uint64_t frames_dropped_local = 0;   // replaced in the send slot before writing
   uint64_t poses_received = 0;         // every PoseOut for a frame, failed ones too
   uint64_t poses_failed = 0;           // with a non-OK per-frame status
