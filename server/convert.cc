@@ -312,37 +312,26 @@ void LiftResultToProto(const LiftResult& in, v1::Pose* out) {
 }
 
 void EchoPoseToProto(const Keypoints2D& keypoints, const CameraIntrinsics& camera, v1::Pose* out) {
-  out->Clear();
-  auto* joints = out->mutable_joints();
-  joints->Reserve(kNumJoints);
-  for (int j = 0; j < kNumJoints; ++j) {
-    const Eigen::Vector3d p = 0.5 * camera.Ray(keypoints.px[j]);
-    v1::Vec3* v = joints->Add();
-    v->set_x(p.x());
-    v->set_y(p.y());
-    v->set_z(p.z());
-  }
-  // Stand-ins for every other field a lift sets, none at its proto default:
-  // proto3 leaves defaults off the wire, and identity rotations, zero thumb
-  // angles, no flags, no iterations and no residual made the echo's Pose 87
-  // bytes (10 %) smaller than a lifted one. The rotations are a 120-degree
-  // turn about (1, 1, 1), whose quaternion components are all non-zero.
-  for (v1::Quaternion* q : {out->mutable_hand_rotation(), out->mutable_relative_rotation()}) {
-    q->set_w(0.5);
-    q->set_x(0.5);
-    q->set_y(0.5);
-    q->set_z(0.5);
-  }
-  *out->mutable_wrist() = out->joints(0);
-  for (int i = 0; i < 15; ++i) out->add_theta_rad(0);
-  for (int i = 0; i < kNumFingers; ++i) out->add_gamma_rad(0);
-  out->set_thumb_tau_rad(0.5);
-  out->set_thumb_spread_rad(0.5);
+  // Written by LiftResultToProto itself, so the echo sends every field a
+  // lift sends, with stand-ins none of which is a proto default: proto3
+  // leaves defaults off the wire, and identity rotations, zero thumb angles,
+  // no flags, no iterations and no residual made the echo's Pose 87 bytes
+  // (10 %) smaller than a lifted one.
+  LiftResult r;
+  for (int j = 0; j < kNumJoints; ++j) r.joints[j] = 0.5 * camera.Ray(keypoints.px[j]);
+  // A 120-degree turn about (1, 1, 1), whose quaternion components are all
+  // 0.5.
+  r.hand_rotation = Eigen::Quaterniond(0.5, 0.5, 0.5, 0.5).toRotationMatrix();
+  r.relative_rotation = r.hand_rotation;
+  r.wrist = r.joints[0];
+  r.pose.thumb_tau = 0.5;
+  r.pose.thumb_spread = 0.5;
   // A bit no PoseFlag uses (the highest is bit 18, TRACKED), of the same
   // varint length as a tracked frame's flags: an echo reply claims nothing.
-  out->set_flags(1u << 20);
-  out->set_iterations(3);
-  out->set_residual_px(1.0);
+  r.flags = 1u << 20;
+  r.iterations = 3;
+  r.residual_px = 1.0;
+  LiftResultToProto(r, out);
 }
 
 }  // namespace handlift::server
