@@ -20,7 +20,9 @@
 #   --workers, default 0 = one per core) override the scenario;
 #   LOADTEST_SERVER_FLAGS adds flags to the service (not the echo) server,
 #   e.g. "--calibration-nice 0"; LOADTEST_LOADGEN_FLAGS adds flags to both
-#   load generator runs, e.g. "--pollers 2".
+#   load generator runs, e.g. "--pollers 2"; LOADTEST_FRAMES=1 also writes
+#   every measured frame's times to NAME-{echo,service}-frames.csv (~60 MB
+#   each for the open scenario).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
@@ -34,7 +36,7 @@ while (($#)); do
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
     --out) out=${2:?}; shift 2 ;;
-    -h|--help) sed -n '2,23p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,25p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -90,11 +92,16 @@ start_server() {
 # report as its baseline.
 run_pair() {
   local name=$1; shift
+  local echo_frames=() service_frames=()
+  if [ "${LOADTEST_FRAMES:-0}" = 1 ]; then
+    echo_frames=(--frames-csv "$out/$name-echo-frames.csv")
+    service_frames=(--frames-csv "$out/$name-service-frames.csv")
+  fi
   echo "== $name: echo baseline (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   start_server "$out/$name-echo-server.log" --echo
   # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label echo \
-    --json "$out/$name-echo.json" "$@" ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
+    --json "$out/$name-echo.json" "${echo_frames[@]}" "$@" ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
   stop_server
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
@@ -102,7 +109,8 @@ run_pair() {
   # shellcheck disable=SC2086
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
     --baseline "$out/$name-echo.json" --json "$out/$name-service.json" \
-    --warmup-until-calibrated --warmup-max 120 "$@" ${LOADTEST_LOADGEN_FLAGS:-} |
+    --warmup-until-calibrated --warmup-max 120 "${service_frames[@]}" "$@" \
+    ${LOADTEST_LOADGEN_FLAGS:-} |
     tee "$out/$name-service.txt"
   stop_server
 }

@@ -62,6 +62,12 @@ int64_t Histogram::Quantile(double q) const {
   return max_;
 }
 
+int64_t Histogram::CountAbove(int64_t ns) const {
+  int64_t n = 0;
+  for (int i = Index(std::max<int64_t>(0, ns)) + 1; i < kSize; ++i) n += counts_[i];
+  return n;
+}
+
 std::vector<Histogram::Bucket> Histogram::NonEmptyBuckets() const {
   std::vector<Bucket> out;
   for (int i = 0; i < kSize; ++i) {

@@ -26,6 +26,10 @@ class Histogram {
   // holds the ceil(q * count)-th smallest value, clamped to [min, max]
   // (so it never understates). 0 if empty.
   int64_t Quantile(double q) const;
+  // How many values lie in buckets wholly above `ns`: all values > ns but
+  // those sharing ns's bucket (within 1.6% of it). CountAbove(Quantile(q))
+  // is then at most (1 - q) * count.
+  int64_t CountAbove(int64_t ns) const;
 
   // Non-empty buckets as (lower bound, upper bound, count), in order.
   struct Bucket {

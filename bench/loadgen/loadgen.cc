@@ -127,10 +127,23 @@ struct RunState {
   int64_t window_ok_tracked ABSL_GUARDED_BY(mu) = 0;
   int64_t window_ok_start_profile ABSL_GUARDED_BY(mu) = 0;
   uint32_t max_lift_time_us ABSL_GUARDED_BY(mu) = 0;
+  // The measured window's slices (IntervalSummary), allocated before any
+  // traffic so the window's start does not pay for them.
+  struct Slice {
+    Histogram rtt_scheduled, to_server;
+    int64_t send_lag_max_ns = 0, server_time_max_ns = 0;
+  };
+  int64_t slice_ns = 1'000'000'000;
+  std::vector<Slice> slices ABSL_GUARDED_BY(mu);
 
   bool Measured(int64_t sched_ns) const {
     return sched_ns >= measure_start_ns.load(std::memory_order_relaxed) &&
            sched_ns < measure_end_ns.load(std::memory_order_relaxed);
+  }
+  // The slice of a measured frame.
+  Slice& SliceOf(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) {
+    const int64_t i = (sched_ns - measure_start_ns.load(std::memory_order_relaxed)) / slice_ns;
+    return slices[static_cast<size_t>(std::clamp<int64_t>(i, 0, std::ssize(slices) - 1))];
   }
   void Error(const std::string& key) {
     absl::MutexLock lock(&mu);
@@ -161,9 +174,10 @@ struct Tag {
 // competed with the server it measures for the same two cores.
 class SessionStream {
  public:
-  SessionStream(RunState* run, const UserInput* input, v1::HandLift::Stub* stub,
+  SessionStream(RunState* run, int index, const UserInput* input, v1::HandLift::Stub* stub,
                 grpc::CompletionQueue* cq, const v1::OpenSessionResponse& open)
       : run_(run),
+        index_(index),
         input_(input),
         calibrating_(open.calibration_state() == v1::CALIBRATION_STATE_CALIBRATING) {
     ctx_.AddMetadata("handlift-session-id", open.session_id());
@@ -280,6 +294,7 @@ class SessionStream {
     double calibration_time_s = 0;
     grpc::Status status;
     bool cancelled = false, write_failed = false;
+    std::vector<FrameRecord> frames;  // with record_frames; absolute steady-clock times
   };
   Totals totals() {
     absl::MutexLock lock(&mu_);
@@ -298,6 +313,7 @@ class SessionStream {
     t.status = status_;
     t.cancelled = cancelled_;
     t.write_failed = write_failed_;
+    t.frames = records_;
     return t;
   }
 
@@ -309,6 +325,7 @@ class SessionStream {
   struct Inflight {
     uint64_t seq;
     int64_t sched_ns, sent_ns, sent_wall_ns;
+    int64_t record;  // index in records_, or -1
   };
 
   void QueueLocked(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
@@ -359,13 +376,26 @@ class SessionStream {
     write_msg_.set_capture_time_ns(q.sched_ns);
     const int64_t sent = NowNs();
     if (first_sent_ns_ == 0) first_sent_ns_ = sent;
+    int64_t record = -1;
+    const bool measured = run_->Measured(q.sched_ns);
+    if (measured && run_->options.record_frames) {
+      record = std::ssize(records_);
+      FrameRecord& f = records_.emplace_back();
+      f.session = index_;
+      f.status_code = -1;
+      f.seq = q.seq;
+      f.scheduled_ns = q.sched_ns;
+      f.sent_ns = sent;
+    }
     // The server stamps its receive and send times with the wall clock.
-    inflight_.push_back({q.seq, q.sched_ns, sent, absl::GetCurrentTimeNanos()});
+    inflight_.push_back({q.seq, q.sched_ns, sent, absl::GetCurrentTimeNanos(), record});
     ++sent_;
     writing_ = true;
-    if (run_->Measured(q.sched_ns)) {
+    if (measured) {
       absl::MutexLock rl(&run_->mu);
       run_->send_lag.Record(sent - q.sched_ns);
+      RunState::Slice& slice = run_->SliceOf(q.sched_ns);
+      slice.send_lag_max_ns = std::max(slice.send_lag_max_ns, sent - q.sched_ns);
     }
     ++pending_ops_;
     rw_->Write(write_msg_, &write_tag_);
@@ -376,7 +406,7 @@ class SessionStream {
     const int64_t recv_wall_ns = absl::GetCurrentTimeNanos();
     const v1::PoseOut& r = read_msg_;
     const uint64_t seq = r.seq();
-    int64_t sched_ns = -1, sent_ns = -1, sent_wall_ns = -1;
+    int64_t sched_ns = -1, sent_ns = -1, sent_wall_ns = -1, record = -1;
     ++answered_;
     while (!inflight_.empty() && inflight_.front().seq < seq) {
       ++skipped_;
@@ -386,6 +416,7 @@ class SessionStream {
       sched_ns = inflight_.front().sched_ns;
       sent_ns = inflight_.front().sent_ns;
       sent_wall_ns = inflight_.front().sent_wall_ns;
+      record = inflight_.front().record;
       inflight_.pop_front();
     } else {
       ++unmatched_;
@@ -408,6 +439,19 @@ class SessionStream {
       }
     }
     const int code = r.has_status() ? r.status().code() : 0;
+    const bool tracked = r.has_pose() && (r.pose().flags() & v1::POSE_FLAG_TRACKED) != 0;
+    if (record >= 0) {
+      FrameRecord& f = records_[static_cast<size_t>(record)];
+      f.status_code = code;
+      f.received_ns = recv_ns;
+      f.tracked = tracked;
+      if (run_->options.server_pid > 0) {
+        // Wall to steady by the offset at send.
+        const int64_t offset = sent_wall_ns - sent_ns;
+        f.server_receive_ns = static_cast<int64_t>(r.server_receive_time_ns()) - offset;
+        f.server_send_ns = static_cast<int64_t>(r.server_send_time_ns()) - offset;
+      }
+    }
     if (sched_ns < 0) {
       run_->Error(code != 0 ? absl::StrCat("frame/", CodeName(code)) : "frame/UNMATCHED_SEQ");
       return;
@@ -416,18 +460,22 @@ class SessionStream {
     run_->max_lift_time_us = std::max(run_->max_lift_time_us, r.lift_time_us());
     if (code != 0) ++run_->errors[absl::StrCat("frame/", CodeName(code))];
     if (run_->Measured(sched_ns)) {
+      RunState::Slice& slice = run_->SliceOf(sched_ns);
+      const int64_t server_time = r.server_send_time_ns() - r.server_receive_time_ns();
       run_->rtt.Record(recv_ns - sent_ns);
       run_->rtt_scheduled.Record(recv_ns - sched_ns);
-      run_->server_time.Record(r.server_send_time_ns() - r.server_receive_time_ns());
+      slice.rtt_scheduled.Record(recv_ns - sched_ns);
+      run_->server_time.Record(server_time);
+      slice.server_time_max_ns = std::max(slice.server_time_max_ns, server_time);
       if (run_->options.server_pid > 0) {
-        run_->to_server.Record(r.server_receive_time_ns() - sent_wall_ns);
+        const int64_t to_server = r.server_receive_time_ns() - sent_wall_ns;
+        run_->to_server.Record(to_server);
+        slice.to_server.Record(to_server);
         run_->from_server.Record(recv_wall_ns - r.server_send_time_ns());
       }
       if (code == 0) {
         ++run_->window_ok;
-        if (r.has_pose() && (r.pose().flags() & v1::POSE_FLAG_TRACKED) != 0) {
-          ++run_->window_ok_tracked;
-        }
+        if (tracked) ++run_->window_ok_tracked;
         if (r.profile_source() == v1::PROFILE_SOURCE_DEFAULT) ++run_->window_ok_start_profile;
       }
     } else if (sched_ns < run_->measure_start_ns.load(std::memory_order_relaxed)) {
@@ -436,6 +484,7 @@ class SessionStream {
   }
 
   RunState* const run_;
+  const int index_;
   const UserInput* const input_;
   grpc::ClientContext ctx_;
   Tag start_tag_{this, Op::kStart}, read_tag_{this, Op::kRead}, write_tag_{this, Op::kWrite},
@@ -468,6 +517,7 @@ class SessionStream {
   int64_t frames_dropped_reported_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t unanswered_at_end_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t client_queue_dropped_ ABSL_GUARDED_BY(mu_) = 0;
+  std::vector<FrameRecord> records_ ABSL_GUARDED_BY(mu_);
   const bool calibrating_;
   bool calibration_over_ ABSL_GUARDED_BY(mu_) = false;
   double calibration_time_s_ ABSL_GUARDED_BY(mu_) = 0;
@@ -582,6 +632,13 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   }
 
   RunState run(o);
+  {
+    constexpr int64_t kMaxSlices = 600;
+    const int64_t window_ns = static_cast<int64_t>(std::ceil(o.duration_s * 1e9));
+    run.slice_ns = std::max<int64_t>(1'000'000'000, (window_ns + kMaxSlices - 1) / kMaxSlices);
+    absl::MutexLock lock(&run.mu);
+    run.slices.resize(static_cast<size_t>((window_ns + run.slice_ns - 1) / run.slice_ns));
+  }
   // Open every session first, so session set-up is not in the measurement.
   std::vector<std::unique_ptr<SessionStream>> streams;
   // Declared after the streams, so it is destroyed first: its threads are
@@ -606,7 +663,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     }
     opened.push_back(resp);
     streams.push_back(std::make_unique<SessionStream>(
-        &run, &users[static_cast<size_t>(i)], stubs[static_cast<size_t>(i % o.channels)].get(),
+        &run, i, &users[static_cast<size_t>(i)], stubs[static_cast<size_t>(i % o.channels)].get(),
         pollers.queue(static_cast<size_t>(i)), resp));
   }
   report.sessions_opened = static_cast<int>(streams.size());
@@ -704,8 +761,20 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   }
 
   // The report.
+  const int64_t measure_start = run.measure_start_ns.load();
   for (auto& s : streams) {
-    const SessionStream::Totals t = s->totals();
+    SessionStream::Totals t = s->totals();
+    for (FrameRecord& f : t.frames) {
+      f.scheduled_ns -= measure_start;
+      f.sent_ns -= measure_start;
+      if (f.status_code < 0) continue;  // unanswered: the rest stay -1
+      f.received_ns -= measure_start;
+      if (o.server_pid > 0) {
+        f.server_receive_ns -= measure_start;
+        f.server_send_ns -= measure_start;
+      }
+    }
+    report.frames.insert(report.frames.end(), t.frames.begin(), t.frames.end());
     report.frames_sent += t.sent;
     report.frames_answered += t.answered;
     report.frames_skipped_by_server += t.skipped;
@@ -745,6 +814,18 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     report.from_server = LatencySummary::Of(run.from_server);
     report.rtt_histogram = run.rtt;
     report.rtt_scheduled_histogram = run.rtt_scheduled;
+    report.interval_s = 1e-9 * static_cast<double>(run.slice_ns);
+    const int64_t window_p99 = run.rtt_scheduled.Quantile(0.99);
+    for (size_t i = 0; i < run.slices.size(); ++i) {
+      const RunState::Slice& slice = run.slices[i];
+      IntervalSummary& out = report.intervals.emplace_back();
+      out.start_s = report.interval_s * static_cast<double>(i);
+      out.rtt_scheduled = LatencySummary::Of(slice.rtt_scheduled);
+      out.to_server = LatencySummary::Of(slice.to_server);
+      out.send_lag_max_ms = 1e-6 * static_cast<double>(slice.send_lag_max_ns);
+      out.server_time_max_ms = 1e-6 * static_cast<double>(slice.server_time_max_ns);
+      out.over_window_p99 = slice.rtt_scheduled.CountAbove(window_p99);
+    }
     const bool any_calibration = report.sessions_calibrating > 0;
     report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
   }

@@ -61,6 +61,9 @@ struct LoadgenOptions {
   // one-way latencies are reported.
   int server_pid = 0;
   double open_timeout_s = 10;
+  // Keep a record of every frame scheduled in the measured window
+  // (LoadReport::frames, 64 bytes each: 46 MB for 200 sessions x 60 Hz x 60 s).
+  bool record_frames = false;
 };
 
 // Latency summary of one histogram, milliseconds.
@@ -68,6 +71,34 @@ struct LatencySummary {
   int64_t count = 0;
   double mean_ms = 0, p50_ms = 0, p90_ms = 0, p99_ms = 0, p999_ms = 0, max_ms = 0;
   static LatencySummary Of(const Histogram& h);
+};
+
+// One slice of the measured window, by the frames' scheduled send times: is
+// a tail spread over the whole window (steady queueing) or held by a few
+// slices (a stall)?
+struct IntervalSummary {
+  double start_s = 0;             // from the window's start
+  LatencySummary rtt_scheduled;   // round trip from the scheduled send
+  LatencySummary to_server;       // send -> server receive (with server_pid)
+  double send_lag_max_ms = 0;     // the generator's own lateness
+  double server_time_max_ms = 0;  // server receive -> send
+  // Of this slice's replies: how many took longer than the whole window's
+  // p99 from the scheduled send.
+  int64_t over_window_p99 = 0;
+};
+
+// One frame of the measured window (LoadgenOptions::record_frames). Times in
+// ns from the window's start on the generator's steady clock; the server's
+// two stamps are its wall clock mapped onto that clock by the offset at
+// send, so they mean something only when the server shares the machine
+// (server_pid), and are -1 otherwise or if the frame was not answered.
+struct FrameRecord {
+  int32_t session = 0;
+  int32_t status_code = 0;  // the reply's google.rpc code; -1 unanswered
+  uint64_t seq = 0;
+  int64_t scheduled_ns = 0, sent_ns = 0, server_receive_ns = -1, server_send_ns = -1,
+          received_ns = -1;
+  bool tracked = false;
 };
 
 struct ServerUsage {
@@ -115,6 +146,13 @@ struct LoadReport {
   LatencySummary to_server;    // server_receive - send
   LatencySummary from_server;  // receive - server_send
   Histogram rtt_histogram, rtt_scheduled_histogram;
+  // The measured window in slices of interval_s (1 s; longer for windows
+  // over 600 s, so there are at most 600), in order.
+  double interval_s = 0;
+  std::vector<IntervalSummary> intervals;
+  // With options.record_frames: every frame scheduled in the window that was
+  // sent, by session, then seq. Not in the JSON (see FramesCsv).
+  std::vector<FrameRecord> frames;
   // Calibration: sessions that started CALIBRATING and later reported
   // TRACKING with a CALIBRATED profile, and the seconds from their first
   // frame to the first such reply.
@@ -138,6 +176,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options);
 // ratios for throughput and latency.
 std::string HumanSummary(const LoadReport& r, const LoadReport* baseline = nullptr);
 std::string ReportJson(const LoadReport& r, const LoadReport* baseline = nullptr);
+// The frame records as CSV, milliseconds, one header line.
+std::string FramesCsv(const LoadReport& r);
 // Reads back the parts of a JSON report that comparisons need.
 absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source);
 

@@ -43,6 +43,8 @@ round-trip latency, throughput, drops, errors and calibration times.
   --max-client-queue N      unsent frames per session before the oldest is dropped (1000)
   --server-pid PID          sample the server's CPU and RSS from /proc (same machine)
   --json PATH               write the report as JSON
+  --frames-csv PATH         write every measured frame's times as CSV (ms from the
+                            window's start; 64 bytes of memory per frame while running)
   --baseline PATH           a JSON report of the echo server from the same run: adds
                             the service / echo ratios
   --fail-on-errors          exit 3 if any error was counted
@@ -74,7 +76,7 @@ int main(int argc, char** argv) {
   // lock-order cycles under a global lock unless told not to.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   LoadgenOptions o;
-  std::string json_path, baseline_path;
+  std::string json_path, baseline_path, frames_csv_path;
   bool fail_on_errors = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -145,6 +147,9 @@ int main(int argc, char** argv) {
       ok = integer(&o.server_pid);
     } else if (a == "--json") {
       json_path = v;
+    } else if (a == "--frames-csv") {
+      frames_csv_path = v;
+      o.record_frames = true;
     } else if (a == "--baseline") {
       baseline_path = v;
     } else {
@@ -181,6 +186,14 @@ int main(int argc, char** argv) {
     f << handlift::loadgen::ReportJson(*report, base);
     if (!f) {
       std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", json_path.c_str());
+      return 1;
+    }
+  }
+  if (!frames_csv_path.empty()) {
+    std::ofstream f(frames_csv_path);
+    f << handlift::loadgen::FramesCsv(*report);
+    if (!f) {
+      std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", frames_csv_path.c_str());
       return 1;
     }
   }

@@ -68,7 +68,75 @@ std::string LatencyLine(const char* name, const LatencySummary& s) {
                          name, s.count, s.p50_ms, s.p90_ms, s.p99_ms, s.p999_ms, s.max_ms);
 }
 
+// Where the window's tail lies in time: the slices holding the most replies
+// over the window's p99. One or two slices holding most of them is a stall;
+// an even spread is steady queueing.
+std::string SlicesLines(const LoadReport& r) {
+  if (r.intervals.empty() || r.rtt_scheduled.count == 0) return "";
+  std::vector<const IntervalSummary*> by_tail;
+  std::vector<double> p99s;
+  int64_t over = 0;
+  for (const IntervalSummary& i : r.intervals) {
+    if (i.rtt_scheduled.count == 0) continue;
+    by_tail.push_back(&i);
+    p99s.push_back(i.rtt_scheduled.p99_ms);
+    over += i.over_window_p99;
+  }
+  if (by_tail.empty()) return "";
+  std::sort(p99s.begin(), p99s.end());
+  std::stable_sort(by_tail.begin(), by_tail.end(),
+                   [](const IntervalSummary* a, const IntervalSummary* b) {
+                     return a->over_window_p99 > b->over_window_p99;
+                   });
+  std::string s = absl::StrFormat(
+      "  over time (%g s slices, from scheduled send): slice p99 median %.3f ms, worst %.3f ms; "
+      "%d replies over the window's p99 %.3f ms, most in slices:\n",
+      r.interval_s, Quantile(p99s, 0.5), p99s.back(), over, r.rtt_scheduled.p99_ms);
+  for (size_t k = 0; k < std::min<size_t>(3, by_tail.size()); ++k) {
+    const IntervalSummary& i = *by_tail[k];
+    absl::StrAppendFormat(
+        &s,
+        "    at %6.1f s: %5d over (%4.1f%%), p99 %7.3f max %8.3f ms; "
+        "send->server p99 %7.3f max %8.3f; send lag max %7.3f; server max %7.3f\n",
+        i.start_s, i.over_window_p99,
+        over > 0 ? 100.0 * static_cast<double>(i.over_window_p99) / static_cast<double>(over) : 0.0,
+        i.rtt_scheduled.p99_ms, i.rtt_scheduled.max_ms, i.to_server.p99_ms, i.to_server.max_ms,
+        i.send_lag_max_ms, i.server_time_max_ms);
+  }
+  return s;
+}
+
+json IntervalsJson(const LoadReport& r) {
+  json slices = json::array();
+  for (const IntervalSummary& i : r.intervals) {
+    slices.push_back({{"start_s", i.start_s},
+                      {"rtt_from_schedule", LatencyJson(i.rtt_scheduled)},
+                      {"send_to_server_receive", LatencyJson(i.to_server)},
+                      {"send_lag_max", i.send_lag_max_ms},
+                      {"server_receive_to_send_max", i.server_time_max_ms},
+                      {"over_window_p99", i.over_window_p99}});
+  }
+  return {{"interval_s", r.interval_s}, {"slices", slices}};
+}
+
 }  // namespace
+
+std::string FramesCsv(const LoadReport& r) {
+  std::string s =
+      "session,seq,status_code,tracked,scheduled_ms,sent_ms,server_receive_ms,server_send_ms,"
+      "received_ms\n";
+  auto ms = [](int64_t ns) { return absl::StrFormat("%.4f", 1e-6 * static_cast<double>(ns)); };
+  for (const FrameRecord& f : r.frames) {
+    // Empty fields: not answered, or no server stamps (another machine).
+    const bool answered = f.status_code >= 0;
+    const bool stamped = answered && r.options.server_pid > 0;
+    absl::StrAppend(
+        &s, f.session, ",", f.seq, ",", f.status_code, ",", f.tracked ? 1 : 0, ",",
+        ms(f.scheduled_ns), ",", ms(f.sent_ns), ",", stamped ? ms(f.server_receive_ns) : "", ",",
+        stamped ? ms(f.server_send_ns) : "", ",", answered ? ms(f.received_ns) : "", "\n");
+  }
+  return s;
+}
 
 std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   const LoadgenOptions& o = r.options;
@@ -98,6 +166,7 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   }
   s += LatencyLine("warm-up, from send", r.warmup_rtt);
   s += LatencyLine("send lag (sent-scheduled)", r.send_lag);
+  s += SlicesLines(r);
   absl::StrAppendFormat(&s,
                         "  frames: sent %d, answered %d; dropped by newest-frame-wins: %d "
                         "(server-reported %d); unanswered at end %d; generator queue drops %d\n",
@@ -197,6 +266,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                      {"server_send_to_receive", LatencyJson(r.from_server)},
                      {"warmup_rtt", LatencyJson(r.warmup_rtt)},
                      {"send_lag", LatencyJson(r.send_lag)}};
+  j["intervals"] = IntervalsJson(r);
   j["histograms"] = {{"rtt", HistogramJson(r.rtt_histogram)},
                      {"rtt_from_schedule", HistogramJson(r.rtt_scheduled_histogram)}};
   j["calibration"] = {{"sessions_calibrating", r.sessions_calibrating},

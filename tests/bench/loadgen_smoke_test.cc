@@ -10,7 +10,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <cstring>
 #include <string>
 #include <thread>
@@ -102,6 +104,7 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   ASSERT_GT(server.port(), 0) << "handlift-server did not report its port";
   LoadgenOptions o = Smoke(server);
   o.label = "service";
+  o.record_frames = true;
   auto r = RunLoad(o);
   ASSERT_TRUE(r.ok()) << r.status();
   SCOPED_TRACE(HumanSummary(*r));
@@ -139,6 +142,48 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_TRUE(r->server.sampled);
   EXPECT_GT(r->server.cpu_s_per_frame, 0);
   EXPECT_GT(r->server.rss_mb_end, 1);
+
+  // The window in 1 s slices holds every measured reply, and the slices'
+  // counts over the window's p99 add up to the window's.
+  ASSERT_EQ(r->intervals.size(), 2u);
+  EXPECT_DOUBLE_EQ(r->interval_s, 1.0);
+  int64_t in_slices = 0, over = 0;
+  for (const IntervalSummary& i : r->intervals) {
+    in_slices += i.rtt_scheduled.count;
+    over += i.over_window_p99;
+    EXPECT_EQ(i.to_server.count, i.rtt_scheduled.count);
+    EXPECT_LE(i.rtt_scheduled.max_ms, r->rtt_scheduled.max_ms);
+    EXPECT_GE(i.send_lag_max_ms, 0);
+    EXPECT_GT(i.server_time_max_ms, 0);
+  }
+  EXPECT_EQ(in_slices, r->rtt_scheduled.count);
+  EXPECT_LE(over, r->rtt_scheduled.count / 100);
+  EXPECT_DOUBLE_EQ(r->intervals[1].start_s, 1.0);
+
+  // One record per measured frame sent, by session then seq, each answered
+  // one in time order through the server (clocks mapped to within 1 ms).
+  EXPECT_EQ(static_cast<int64_t>(r->frames.size()), r->window_sent);
+  int64_t answered_ok = 0;
+  for (size_t k = 0; k < r->frames.size(); ++k) {
+    const FrameRecord& f = r->frames[k];
+    if (k > 0) {
+      const FrameRecord& p = r->frames[k - 1];
+      ASSERT_TRUE(p.session < f.session || (p.session == f.session && p.seq < f.seq)) << k;
+    }
+    ASSERT_GE(f.scheduled_ns, 0);
+    ASSERT_LT(f.scheduled_ns, 2'100'000'000);
+    ASSERT_LE(f.scheduled_ns, f.sent_ns);
+    if (f.status_code < 0) continue;
+    if (f.status_code == 0) ++answered_ok;
+    EXPECT_LE(f.sent_ns, f.server_receive_ns + 1'000'000) << k;
+    EXPECT_LE(f.server_receive_ns, f.server_send_ns) << k;
+    EXPECT_LE(f.server_send_ns, f.received_ns + 1'000'000) << k;
+  }
+  EXPECT_EQ(answered_ok, r->window_answered_ok);
+  const std::string csv = FramesCsv(*r);
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'),
+            static_cast<std::ptrdiff_t>(r->frames.size() + 1));
+  EXPECT_EQ(csv.rfind("session,seq,status_code,tracked,scheduled_ms,", 0), 0u);
 
   // The JSON report reads back the figures a comparison needs.
   auto back = ParseReportJson(ReportJson(*r), "report");
@@ -207,6 +252,23 @@ TEST(HistogramTest, QuantilesAreWithinOneBucket) {
   EXPECT_EQ(a.count(), 2);
   EXPECT_EQ(a.max_ns(), 7'000'000);
   EXPECT_EQ(a.min_ns(), 5);
+}
+
+TEST(HistogramTest, CountAboveIsExactOutsideTheThresholdsBucket) {
+  Histogram h;
+  for (int64_t v = 1; v <= 100000; ++v) h.Record(v * 1000);  // 1 us .. 100 ms
+  EXPECT_EQ(h.CountAbove(0), h.count());
+  EXPECT_EQ(h.CountAbove(-5), h.count());  // negative values count as 0
+  EXPECT_EQ(h.CountAbove(200'000'000), 0);
+  for (double q : {0.5, 0.9, 0.99, 0.999}) {
+    const int64_t threshold = h.Quantile(q);
+    const int64_t above = h.CountAbove(threshold);
+    // Exactly the values beyond the threshold's bucket.
+    const int64_t first_beyond = Histogram::UpperBound(Histogram::Index(threshold));
+    const int64_t exact = std::max<int64_t>(0, 100000 - (first_beyond - 1) / 1000);
+    EXPECT_EQ(above, exact) << q;
+    EXPECT_LE(above, static_cast<int64_t>((1 - q) * 100000)) << q;
+  }
 }
 
 }  // namespace
