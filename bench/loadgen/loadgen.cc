@@ -313,7 +313,7 @@ class SessionStream {
     t.status = status_;
     t.cancelled = cancelled_;
     t.write_failed = write_failed_;
-    t.frames = records_;
+    t.frames.assign(records_.begin(), records_.end());
     return t;
   }
 
@@ -517,7 +517,9 @@ class SessionStream {
   int64_t frames_dropped_reported_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t unanswered_at_end_ ABSL_GUARDED_BY(mu_) = 0;
   int64_t client_queue_dropped_ ABSL_GUARDED_BY(mu_) = 0;
-  std::vector<FrameRecord> records_ ABSL_GUARDED_BY(mu_);
+  // A deque: a vector's doubling would copy every session's records at the
+  // same moment (they grow in step), a stall of tens of ms in the window.
+  std::deque<FrameRecord> records_ ABSL_GUARDED_BY(mu_);
   const bool calibrating_;
   bool calibration_over_ ABSL_GUARDED_BY(mu_) = false;
   double calibration_time_s_ ABSL_GUARDED_BY(mu_) = 0;
@@ -833,6 +835,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   report.measured_window_s =
       started == kNever ? 0 : 1e-9 * static_cast<double>(window_end_ns - window_start_ns);
   report.warmup_used_s = started == kNever ? 0 : 1e-9 * static_cast<double>(started - t0);
+  report.window_start_monotonic_ns = started == kNever ? 0 : started;
   if (report.measured_window_s > 0) {
     report.offered_fps = static_cast<double>(report.window_sent) / report.measured_window_s;
     report.achieved_fps = static_cast<double>(report.window_answered_ok) / report.measured_window_s;

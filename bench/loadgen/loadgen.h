@@ -114,6 +114,9 @@ struct LoadReport {
   std::string server_mode;  // "echo" if every session answered with lift_time_us 0 and no calibration
   double measured_window_s = 0;
   double warmup_used_s = 0;  // when the measured window started, s after the first frame
+  // The same instant on CLOCK_MONOTONIC (steady_clock here), to line the
+  // window's times up with system traces (perf -k CLOCK_MONOTONIC).
+  int64_t window_start_monotonic_ns = 0;
   int sessions_opened = 0;
   int64_t frames_sent = 0;        // whole run
   int64_t frames_answered = 0;    // whole run, any status

@@ -244,6 +244,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"server_pid", o.server_pid}};
   j["sessions_opened"] = r.sessions_opened;
   j["warmup_used_s"] = r.warmup_used_s;
+  j["window_start_monotonic_ns"] = r.window_start_monotonic_ns;
   j["measured_window_s"] = r.measured_window_s;
   j["offered_fps"] = r.offered_fps;
   j["achieved_fps"] = r.achieved_fps;
