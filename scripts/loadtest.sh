@@ -22,7 +22,9 @@
 #   e.g. "--calibration-nice 0"; LOADTEST_LOADGEN_FLAGS adds flags to both
 #   load generator runs, e.g. "--pollers 2"; LOADTEST_FRAMES=1 also writes
 #   every measured frame's times to NAME-{echo,service}-frames.csv (~60 MB
-#   each for the open scenario).
+#   each for the open scenario); LOADTEST_DROP_CACHES=1 (root) drops the
+#   clean page cache before each server starts (see docs/performance.md:
+#   this machine's kdamond pages out cold page cache in bursts of CPU).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
@@ -36,7 +38,7 @@ while (($#)); do
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
     --out) out=${2:?}; shift 2 ;;
-    -h|--help) sed -n '2,25p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,28p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -73,6 +75,10 @@ trap stop_server EXIT
 # start_server LOG [extra flags]: sets server_pid and server_port.
 start_server() {
   local log=$1; shift
+  if [ "${LOADTEST_DROP_CACHES:-0}" = 1 ]; then
+    sync
+    echo 1 >/proc/sys/vm/drop_caches || { echo "loadtest: cannot drop caches (root?)" >&2; exit 1; }
+  fi
   "$server_bin" --listen 127.0.0.1:0 --metrics-listen '' --store memory --max-sessions 1024 \
     --idle-timeout 120s --workers "$workers" --log-level warn "$@" >"$log" 2>&1 &
   server_pid=$!
