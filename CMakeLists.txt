@@ -12,6 +12,10 @@ endif()
 option(HANDLIFT_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(HANDLIFT_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(HANDLIFT_BUILD_BENCH "Build Google Benchmark programs" ON)
+# The measuring programs no test runs: lift_bench, calibrate_bench,
+# lift_vs_ceres, server_rtt_probe. The sanitizer pass of scripts/test.sh
+# leaves them out (nothing would exercise their instrumented code).
+option(HANDLIFT_BUILD_MEASUREMENT_PROGRAMS "Build the measuring programs no test runs" ON)
 option(HANDLIFT_BUILD_SERVICE "Build proto/, server/ and client/ (needs gRPC)" ON)
 
 # Warnings are errors for our own code only (targets add handlift_warnings).

@@ -3,15 +3,22 @@
 # smoke runs registered from tests/).
 find_package(benchmark REQUIRED)
 
-# --- One frame's lift, cold and warm (issue 2) ---
-add_executable(lift_bench lift_bench.cc)
-target_link_libraries(lift_bench PRIVATE handlift_core benchmark::benchmark handlift_warnings)
+if(HANDLIFT_BUILD_MEASUREMENT_PROGRAMS)
+  # --- One frame's lift, cold and warm (issue 2) ---
+  add_executable(lift_bench lift_bench.cc)
+  target_link_libraries(lift_bench PRIVATE handlift_core benchmark::benchmark handlift_warnings)
 
-# Fast Lifting vs the Ceres reference lifter on a dataset with ground truth.
-add_executable(lift_vs_ceres lift_vs_ceres.cc)
-target_link_libraries(lift_vs_ceres PRIVATE handlift_ceres handlift_core handlift_io
-                      absl::str_format absl::strings handlift_warnings)
-target_compile_definitions(lift_vs_ceres PRIVATE HANDLIFT_SHARED_DIR="${HANDLIFT_SHARED_DIR}")
+  # Fast Lifting vs the Ceres reference lifter on a dataset with ground truth.
+  add_executable(lift_vs_ceres lift_vs_ceres.cc)
+  target_link_libraries(lift_vs_ceres PRIVATE handlift_ceres handlift_core handlift_io
+                        absl::str_format absl::strings handlift_warnings)
+  target_compile_definitions(lift_vs_ceres PRIVATE HANDLIFT_SHARED_DIR="${HANDLIFT_SHARED_DIR}")
+
+  # --- Auto-calibration from 2D (issue 3): 120 frames calibrate, AddFrame, Solve ---
+  add_executable(calibrate_bench calibrate_bench.cc)
+  target_link_libraries(calibrate_bench PRIVATE handlift_core benchmark::benchmark
+                        handlift_warnings)
+endif()
 
 # handlift-loadgen: sessions of synthetic users against a running server.
 # handlift_loadgen_lib holds everything but main() for tests/bench.
@@ -32,7 +39,3 @@ if(HANDLIFT_BUILD_SERVICE)
                       handlift_warnings)
   install(TARGETS handlift-loadgen RUNTIME DESTINATION bin)
 endif()
-
-# --- Auto-calibration from 2D (issue 3): 120 frames calibrate, AddFrame, Solve ---
-add_executable(calibrate_bench calibrate_bench.cc)
-target_link_libraries(calibrate_bench PRIVATE handlift_core benchmark::benchmark handlift_warnings)

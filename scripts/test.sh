@@ -23,10 +23,12 @@ ctest --test-dir "$build" --output-on-failure -j "$jobs"
 
 if [ "${HANDLIFT_SKIP_ASAN:-0}" != 1 ]; then
   phase "ASan+UBSan build"
-  # The whole suite, bench/ smoke tests included. -O1 keeps the sanitizer
-  # build and run fast enough; asserts stay on (no NDEBUG).
+  # The whole suite, bench/ smoke tests included, without the measuring
+  # programs no test runs. -O1 keeps the sanitizer build and run fast enough;
+  # asserts stay on (no NDEBUG).
   cmake -S "$root" -B "$asan" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-    -DCMAKE_CXX_FLAGS_RELEASE=-O1 -DHANDLIFT_SANITIZE=ON >/dev/null
+    -DCMAKE_CXX_FLAGS_RELEASE=-O1 -DHANDLIFT_SANITIZE=ON \
+    -DHANDLIFT_BUILD_MEASUREMENT_PROGRAMS=OFF >/dev/null
   cmake --build "$asan" -j "$jobs"
   phase "ASan+UBSan tests"
   # Tests that assert real-time behaviour (no frame dropped at 60 Hz) run in

@@ -18,5 +18,7 @@ target_compile_definitions(server_spawned_test PRIVATE
 add_dependencies(server_spawned_test handlift-server)
 
 # A measuring tool (not a test): RTT and server CPU per frame of one stream.
-add_executable(server_rtt_probe rtt_probe.cc)
-target_link_libraries(server_rtt_probe PRIVATE handlift_server_test_util handlift_warnings)
+if(HANDLIFT_BUILD_MEASUREMENT_PROGRAMS)
+  add_executable(server_rtt_probe rtt_probe.cc)
+  target_link_libraries(server_rtt_probe PRIVATE handlift_server_test_util handlift_warnings)
+endif()
