@@ -47,6 +47,11 @@ for b in "$server_bin" "$loadgen_bin"; do
   [ -x "$b" ] || { echo "loadtest: $b not built (cmake --build $build --target handlift-server handlift-loadgen)" >&2; exit 1; }
 done
 mkdir -p "$out"
+if grep -qs '^on$' /sys/kernel/mm/damon/admin/kdamonds/*/state; then
+  echo "loadtest: the kernel's DAMON monitor (kdamond) runs on this machine; its periodic" \
+    "bursts of CPU reach open-loop tails, more beside a server holding much memory" \
+    "(docs/performance.md). Each report gives its CPU over the window." >&2
+fi
 
 open_sessions=${LOADTEST_OPEN_SESSIONS:-200}
 rate=${LOADTEST_RATE:-60}

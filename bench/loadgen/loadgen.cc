@@ -681,6 +681,14 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   const int64_t t0 = NowNs() + 20'000'000;  // first frame in 20 ms
   const int64_t period = static_cast<int64_t>(1e9 / o.rate_hz);
   ProcSample server_start, server_end;
+  MachineSample machine_start, machine_end;
+  const std::vector<int> kdamonds = FindKdamondThreads();
+  double kdamond_start_s = 0, kdamond_end_s = 0;
+  auto kdamond_cpu_s = [&kdamonds] {
+    double s = 0;
+    for (int pid : kdamonds) s += SampleProcess(pid).cpu_s;
+    return s;
+  };
   rusage self_start{}, self_end{};
   int64_t window_start_ns = 0;
   report.loadavg_start = LoadAverage1();
@@ -695,6 +703,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     }
     window_start_ns = now;
     if (o.server_pid > 0) server_start = SampleProcess(o.server_pid);
+    machine_start = SampleMachine();
+    kdamond_start_s = kdamond_cpu_s();
     getrusage(RUSAGE_SELF, &self_start);
     run.measure_end_ns.store(now + static_cast<int64_t>(o.duration_s * 1e9));
     run.measure_start_ns.store(now);
@@ -732,6 +742,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   const int64_t window_end_ns = NowNs();
   run.stop_sending.store(true);
   if (o.server_pid > 0) server_end = SampleProcess(o.server_pid);
+  machine_end = SampleMachine();
+  kdamond_end_s = kdamond_cpu_s();
   getrusage(RUSAGE_SELF, &self_end);
   report.loadavg_end = LoadAverage1();
 
@@ -844,6 +856,19 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
              1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
     };
     report.loadgen_cpu_cores = (cpu(self_end) - cpu(self_start)) / report.measured_window_s;
+  }
+  if (machine_start.ok && machine_end.ok && report.measured_window_s > 0) {
+    MachineUsage& m = report.machine;
+    const double w = report.measured_window_s;
+    m.sampled = true;
+    m.cpus = (machine_end.total_s - machine_start.total_s) / w;
+    m.busy_cores = (machine_end.busy_s - machine_start.busy_s) / w;
+    m.steal_cores = (machine_end.steal_s - machine_start.steal_s) / w;
+    m.other_cores = m.busy_cores - report.loadgen_cpu_cores;
+    if (o.server_pid > 0 && server_start.ok && server_end.ok) {
+      m.other_cores -= (server_end.cpu_s - server_start.cpu_s) / w;
+    }
+    if (!kdamonds.empty()) m.kdamond_cpu_s = kdamond_end_s - kdamond_start_s;
   }
   if (o.server_pid > 0 && server_start.ok && server_end.ok) {
     ServerUsage& u = report.server;

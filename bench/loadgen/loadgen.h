@@ -109,6 +109,19 @@ struct ServerUsage {
   double rss_mb_start = 0, rss_mb_end = 0, rss_mb_peak = 0;  // VmRSS, VmHWM
 };
 
+// The whole machine over the measured window, to tell a clean measurement
+// from one shared with other work.
+struct MachineUsage {
+  bool sampled = false;
+  double cpus = 0;         // CPUs the kernel accounts (total time / window)
+  double busy_cores = 0;   // all CPU time but idle and iowait, / window
+  double other_cores = 0;  // busy_cores minus the server's (if sampled) and the generator's
+  double steal_cores = 0;  // time the hypervisor ran something else
+  // The kernel's DAMON threads (kdamond.N), -1 if none runs. Their periodic
+  // bursts of CPU reach open-loop tails on small machines (docs/performance.md).
+  double kdamond_cpu_s = -1;
+};
+
 struct LoadReport {
   LoadgenOptions options;
   std::string server_mode;  // "echo" if every session answered with lift_time_us 0 and no calibration
@@ -165,6 +178,7 @@ struct LoadReport {
   std::vector<double> calibration_times_s;
   ServerUsage server;
   double loadgen_cpu_cores = 0;  // the generator's own CPU over the window
+  MachineUsage machine;
   double loadavg_start = 0, loadavg_end = 0;
 };
 

@@ -1,5 +1,6 @@
 #include "loadgen/proc_stats.h"
 
+#include <dirent.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -49,6 +50,46 @@ double LoadAverage1() {
   double v = -1;
   if (!(f >> v)) return -1;
   return v;
+}
+
+MachineSample SampleMachine() {
+  MachineSample s;
+  std::ifstream f("/proc/stat");
+  std::string cpu;
+  // user nice system idle iowait irq softirq steal (guest time is already
+  // in user and nice).
+  long long v[8] = {};
+  if (!(f >> cpu) || cpu != "cpu") return s;
+  for (long long& x : v) {
+    if (!(f >> x)) return s;
+  }
+  const long ticks = sysconf(_SC_CLK_TCK);
+  const double tick_s = 1.0 / static_cast<double>(ticks > 0 ? ticks : 100);
+  long long total = 0;
+  for (long long x : v) total += x;
+  s.total_s = static_cast<double>(total) * tick_s;
+  s.busy_s = static_cast<double>(total - v[3] - v[4]) * tick_s;
+  s.steal_s = static_cast<double>(v[7]) * tick_s;
+  s.ok = true;
+  return s;
+}
+
+std::vector<int> FindKdamondThreads() {
+  std::vector<int> pids;
+  DIR* proc = opendir("/proc");
+  if (proc == nullptr) return pids;
+  while (const dirent* e = readdir(proc)) {
+    char* end = nullptr;
+    const long pid = std::strtol(e->d_name, &end, 10);
+    if (end == e->d_name || *end != '\0') continue;
+    std::ifstream comm(std::string("/proc/") + e->d_name + "/comm");
+    std::string name;
+    if (std::getline(comm, name) && name.rfind("kdamond", 0) == 0) {
+      pids.push_back(static_cast<int>(pid));
+    }
+  }
+  closedir(proc);
+  return pids;
 }
 
 }  // namespace handlift::loadgen

@@ -3,6 +3,8 @@
 #ifndef HANDLIFT_BENCH_LOADGEN_PROC_STATS_H_
 #define HANDLIFT_BENCH_LOADGEN_PROC_STATS_H_
 
+#include <vector>
+
 namespace handlift::loadgen {
 
 struct ProcSample {
@@ -15,6 +17,20 @@ ProcSample SampleProcess(int pid);
 
 // The 1-minute load average of /proc/loadavg (-1 if unreadable).
 double LoadAverage1();
+
+// The whole machine's CPU time since boot, from the "cpu" line of
+// /proc/stat, seconds summed over all CPUs: busy (everything but idle and
+// iowait), of which steal, and the total.
+struct MachineSample {
+  bool ok = false;
+  double busy_s = 0, steal_s = 0, total_s = 0;
+};
+MachineSample SampleMachine();
+
+// The pids of the kernel's DAMON threads (comm "kdamond.N"), found once by
+// scanning /proc; empty if DAMON does not run. Their CPU comes from
+// SampleProcess.
+std::vector<int> FindKdamondThreads();
 
 }  // namespace handlift::loadgen
 

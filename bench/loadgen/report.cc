@@ -203,6 +203,22 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
                           r.server.rss_mb_start, r.server.rss_mb_end, r.server.rss_mb_peak);
   }
   absl::StrAppendFormat(&s, "  loadgen itself: %.3f CPU cores\n", r.loadgen_cpu_cores);
+  if (r.machine.sampled) {
+    const MachineUsage& m = r.machine;
+    absl::StrAppendFormat(&s,
+                          "  machine: %.2f of %.0f cores busy, %.3f of them neither %s; "
+                          "steal %.3f",
+                          m.busy_cores, m.cpus, m.other_cores,
+                          r.server.sampled ? "the server nor the loadgen" : "the loadgen",
+                          m.steal_cores);
+    if (m.kdamond_cpu_s >= 0) {
+      absl::StrAppendFormat(&s,
+                            "; kernel DAMON (kdamond) %.2f s CPU: its bursts reach open-loop "
+                            "tails (docs/performance.md)",
+                            m.kdamond_cpu_s);
+    }
+    s += "\n";
+  }
   if (baseline != nullptr) {
     const Ratios q = Compare(r, *baseline);
     absl::StrAppendFormat(
@@ -286,6 +302,10 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                  {"rss_mb_end", r.server.rss_mb_end},
                  {"rss_mb_peak", r.server.rss_mb_peak}};
   j["loadgen_cpu_cores"] = r.loadgen_cpu_cores;
+  j["machine"] = {
+      {"sampled", r.machine.sampled},         {"cpus", r.machine.cpus},
+      {"busy_cores", r.machine.busy_cores},   {"other_cores", r.machine.other_cores},
+      {"steal_cores", r.machine.steal_cores}, {"kdamond_cpu_s", r.machine.kdamond_cpu_s}};
   j["loadavg_1min"] = {{"start", r.loadavg_start}, {"end", r.loadavg_end}};
   if (baseline != nullptr) {
     const Ratios q = Compare(r, *baseline);

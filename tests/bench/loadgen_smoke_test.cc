@@ -141,6 +141,18 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_LE(r->from_server.p50_ms, r->rtt.p50_ms);
   EXPECT_TRUE(r->server.sampled);
   EXPECT_GT(r->server.cpu_s_per_frame, 0);
+  // The machine's CPUs are all accounted, and the server and the generator
+  // are part of its busy time. /proc/stat counts in 10 ms ticks and idle
+  // CPUs' counters lag, so over this 2 s window it may run ~0.1 cores short
+  // of getrusage's exact figure (0.05 seen over 3 s).
+  ASSERT_TRUE(r->machine.sampled);
+  EXPECT_NEAR(r->machine.cpus, static_cast<double>(sysconf(_SC_NPROCESSORS_ONLN)), 0.2);
+  EXPECT_LE(r->machine.busy_cores, r->machine.cpus + 0.05);
+  EXPECT_GE(r->machine.busy_cores + 0.2, r->server.cpu_cores + r->loadgen_cpu_cores);
+  EXPECT_NEAR(r->machine.other_cores,
+              r->machine.busy_cores - r->server.cpu_cores - r->loadgen_cpu_cores, 1e-9);
+  EXPECT_GE(r->machine.steal_cores, 0);
+  EXPECT_TRUE(r->machine.kdamond_cpu_s == -1 || r->machine.kdamond_cpu_s >= 0);
   EXPECT_GT(r->server.rss_mb_end, 1);
 
   // The window in 1 s slices holds every measured reply, and the slices'
