@@ -94,14 +94,18 @@ std::string SlicesLines(const LoadReport& r) {
       r.interval_s, Quantile(p99s, 0.5), p99s.back(), over, r.rtt_scheduled.p99_ms);
   for (size_t k = 0; k < std::min<size_t>(3, by_tail.size()); ++k) {
     const IntervalSummary& i = *by_tail[k];
+    // One-way times exist only with the server on this machine (--server-pid).
+    const std::string to_server =
+        i.to_server.count > 0 ? absl::StrFormat("send->server p99 %7.3f max %8.3f; ",
+                                                i.to_server.p99_ms, i.to_server.max_ms)
+                              : std::string();
     absl::StrAppendFormat(
-        &s,
-        "    at %6.1f s: %5d over (%4.1f%%), p99 %7.3f max %8.3f ms; "
-        "send->server p99 %7.3f max %8.3f; send lag max %7.3f; server max %7.3f\n",
+        &s, "    at %6.1f s: %5d over (%4.1f%%), p99 %7.3f max %8.3f ms; %ssend lag max %7.3f; "
+            "server max %7.3f\n",
         i.start_s, i.over_window_p99,
         over > 0 ? 100.0 * static_cast<double>(i.over_window_p99) / static_cast<double>(over) : 0.0,
-        i.rtt_scheduled.p99_ms, i.rtt_scheduled.max_ms, i.to_server.p99_ms, i.to_server.max_ms,
-        i.send_lag_max_ms, i.server_time_max_ms);
+        i.rtt_scheduled.p99_ms, i.rtt_scheduled.max_ms, to_server, i.send_lag_max_ms,
+        i.server_time_max_ms);
   }
   return s;
 }
