@@ -23,8 +23,9 @@
 #   load generator runs, e.g. "--pollers 2"; LOADTEST_FRAMES=1 also writes
 #   every measured frame's times to NAME-{echo,service}-frames.csv (~60 MB
 #   each for the open scenario); LOADTEST_DROP_CACHES=1 (root) drops the
-#   clean page cache before each server starts (see docs/performance.md:
-#   this machine's kdamond pages out cold page cache in bursts of CPU).
+#   clean page cache before each server starts, leaving a DAMON pageout
+#   scheme nothing to reclaim meanwhile (docs/performance.md, run AN: it was
+#   not what made the tail on this machine).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
@@ -38,7 +39,7 @@ while (($#)); do
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
     --out) out=${2:?}; shift 2 ;;
-    -h|--help) sed -n '2,28p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,29p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
 done
