@@ -113,11 +113,9 @@ struct RunState {
 
   absl::Mutex mu;
   Histogram rtt ABSL_GUARDED_BY(mu);
-  Histogram rtt_scheduled ABSL_GUARDED_BY(mu);
   Histogram warmup_rtt ABSL_GUARDED_BY(mu);
   Histogram send_lag ABSL_GUARDED_BY(mu);
   Histogram server_time ABSL_GUARDED_BY(mu);
-  Histogram to_server ABSL_GUARDED_BY(mu);
   Histogram from_server ABSL_GUARDED_BY(mu);
   std::map<std::string, int64_t> errors ABSL_GUARDED_BY(mu);
   int64_t window_sent ABSL_GUARDED_BY(mu) = 0;
@@ -128,7 +126,9 @@ struct RunState {
   int64_t window_ok_start_profile ABSL_GUARDED_BY(mu) = 0;
   uint32_t max_lift_time_us ABSL_GUARDED_BY(mu) = 0;
   // The measured window's slices (IntervalSummary), allocated before any
-  // traffic so the window's start does not pay for them.
+  // traffic so the window's start does not pay for them. The window's own
+  // round trip from the schedule and send->server receive histograms are
+  // their sums, merged for the report.
   struct Slice {
     Histogram rtt_scheduled, to_server;
     int64_t send_lag_max_ns = 0, server_time_max_ns = 0;
@@ -463,13 +463,11 @@ class SessionStream {
       RunState::Slice& slice = run_->SliceOf(sched_ns);
       const int64_t server_time = r.server_send_time_ns() - r.server_receive_time_ns();
       run_->rtt.Record(recv_ns - sent_ns);
-      run_->rtt_scheduled.Record(recv_ns - sched_ns);
       slice.rtt_scheduled.Record(recv_ns - sched_ns);
       run_->server_time.Record(server_time);
       slice.server_time_max_ns = std::max(slice.server_time_max_ns, server_time);
       if (run_->options.server_pid > 0) {
         const int64_t to_server = r.server_receive_time_ns() - sent_wall_ns;
-        run_->to_server.Record(to_server);
         slice.to_server.Record(to_server);
         run_->from_server.Record(recv_wall_ns - r.server_send_time_ns());
       }
@@ -819,17 +817,22 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     report.window_answered_ok = run.window_ok;
     report.window_ok_tracked = run.window_ok_tracked;
     report.window_ok_start_profile = run.window_ok_start_profile;
+    Histogram rtt_scheduled, to_server;
+    for (const RunState::Slice& slice : run.slices) {
+      rtt_scheduled.Merge(slice.rtt_scheduled);
+      to_server.Merge(slice.to_server);
+    }
     report.rtt = LatencySummary::Of(run.rtt);
-    report.rtt_scheduled = LatencySummary::Of(run.rtt_scheduled);
+    report.rtt_scheduled = LatencySummary::Of(rtt_scheduled);
     report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);
     report.send_lag = LatencySummary::Of(run.send_lag);
     report.server_time = LatencySummary::Of(run.server_time);
-    report.to_server = LatencySummary::Of(run.to_server);
+    report.to_server = LatencySummary::Of(to_server);
     report.from_server = LatencySummary::Of(run.from_server);
     report.rtt_histogram = run.rtt;
-    report.rtt_scheduled_histogram = run.rtt_scheduled;
+    report.rtt_scheduled_histogram = rtt_scheduled;
     report.interval_s = 1e-9 * static_cast<double>(run.slice_ns);
-    const int64_t window_p99 = run.rtt_scheduled.Quantile(0.99);
+    const int64_t window_p99 = rtt_scheduled.Quantile(0.99);
     for (size_t i = 0; i < run.slices.size(); ++i) {
       const RunState::Slice& slice = run.slices[i];
       IntervalSummary& out = report.intervals.emplace_back();
