@@ -4,10 +4,14 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <memory>
+#include <new>
 #include <tuple>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
+#include "table_memory.h"
 
 namespace handlift {
 
@@ -99,12 +103,19 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   // Pass 2: unreached cells take the pose of the nearest reached cell
   // (Euclidean, by cell centres), by two-pass 8-neighbour propagation of the
   // nearest seed (dead reckoning; exact up to rare ties at cell level).
-  t.reached_.assign(cells, 0);
+  // The table's block: cells, then the reached flags (zero-filled).
+  t.storage_ = internal::AllocateTableMemory(cells * (sizeof(Cell) + 1));
+  std::byte* const block = const_cast<std::byte*>(t.storage_.get());
+  Cell* const out_cells = std::launder(reinterpret_cast<Cell*>(block));
+  std::uninitialized_value_construct_n(out_cells, cells);
+  uint8_t* const reached = reinterpret_cast<uint8_t*>(block + cells * sizeof(Cell));
+  t.cells_ = out_cells;
+  t.reached_ = reached;
   std::vector<int> seed(cells, -1);
   std::vector<double> dist(cells, std::numeric_limits<double>::infinity());
   for (size_t c = 0; c < cells; ++c) {
     if (std::isfinite(best_l1[c])) {
-      t.reached_[c] = 1;
+      reached[c] = 1;
       seed[c] = static_cast<int>(c);
       dist[c] = 0;
     }
@@ -137,15 +148,14 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
         relax(ia, ib, ia, ib + 1);
       }
   }
-  t.cells_.resize(cells);
   for (size_t c = 0; c < cells; ++c) {
     const std::array<double, 3>& th = seed[c] >= 0 ? best[seed[c]] : best[0];
     std::array<double, 3> stored{0, 0, 0};
     for (int k = 0; k < 3; ++k) {
       double q = 0;
       if (k < num_bones && t.qscale_[k] > 0) q = std::round((th[k] - t.qmin_[k]) / t.qscale_[k]);
-      t.cells_[c].theta[k] = static_cast<uint16_t>(std::clamp(q, 0.0, 65535.0));
-      if (k < num_bones) stored[k] = t.qmin_[k] + t.qscale_[k] * t.cells_[c].theta[k];
+      out_cells[c].theta[k] = static_cast<uint16_t>(std::clamp(q, 0.0, 65535.0));
+      if (k < num_bones) stored[k] = t.qmin_[k] + t.qscale_[k] * out_cells[c].theta[k];
     }
     double phi = 0, a = 0, b = 0;
     for (int k = 0; k < num_bones; ++k) {
@@ -153,8 +163,9 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
       a += bones[k] * std::cos(phi);
       b += bones[k] * std::sin(phi);
     }
-    t.cells_[c].tip = {static_cast<int16_t>(std::lround(std::clamp(a / t.length_, -1.0, 1.0) * 32767)),
-                       static_cast<int16_t>(std::lround(std::clamp(b / t.length_, -1.0, 1.0) * 32767))};
+    out_cells[c].tip = {
+        static_cast<int16_t>(std::lround(std::clamp(a / t.length_, -1.0, 1.0) * 32767)),
+        static_cast<int16_t>(std::lround(std::clamp(b / t.length_, -1.0, 1.0) * 32767))};
   }
   return t;
 }
@@ -188,9 +199,10 @@ void FingerTable::Prefetch(double a, double b) const {
 }
 
 double FingerTable::reachable_fraction() const {
+  const size_t cells = static_cast<size_t>(n_) * n_;
   size_t r = 0;
-  for (uint8_t v : reached_) r += v;
-  return reached_.empty() ? 0.0 : static_cast<double>(r) / reached_.size();
+  for (size_t c = 0; c < cells; ++c) r += reached_[c];
+  return cells == 0 ? 0.0 : static_cast<double>(r) / cells;
 }
 
 namespace {

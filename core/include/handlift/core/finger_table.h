@@ -13,9 +13,9 @@
 #define HANDLIFT_CORE_FINGER_TABLE_H_
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <memory>
-#include <vector>
 
 #include <Eigen/Core>
 
@@ -79,8 +79,11 @@ class FingerTable {
     std::array<uint16_t, 3> theta;
     std::array<int16_t, 2> tip;
   };
-  std::vector<Cell> cells_;
-  std::vector<uint8_t> reached_;
+  // cells_[n_ * n_] then reached_[n_ * n_], in one block of huge-page
+  // backed memory (core/src/table_memory.h) that copies of the table share.
+  std::shared_ptr<const std::byte> storage_;
+  const Cell* cells_ = nullptr;
+  const uint8_t* reached_ = nullptr;
   std::array<double, 3> qmin_{}, qscale_{};
 };
 
