@@ -34,6 +34,15 @@ int64_t NowNs() {
       .count();
 }
 
+// The wall clock the server stamps its replies with (server/wall_clock.h):
+// the kernel's CLOCK_REALTIME, not absl's per-process interpolation of it,
+// so one-way delays between the two processes are real.
+int64_t WallClockNanos() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
 // gRPC deadlines are system_clock time points.
 std::chrono::system_clock::time_point DeadlineIn(double seconds) {
   return std::chrono::system_clock::now() +
@@ -388,7 +397,7 @@ class SessionStream {
       f.sent_ns = sent;
     }
     // The server stamps its receive and send times with the wall clock.
-    inflight_.push_back({q.seq, q.sched_ns, sent, absl::GetCurrentTimeNanos(), record});
+    inflight_.push_back({q.seq, q.sched_ns, sent, WallClockNanos(), record});
     ++sent_;
     writing_ = true;
     if (measured) {
@@ -403,7 +412,7 @@ class SessionStream {
 
   void OnReplyLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     const int64_t recv_ns = NowNs();
-    const int64_t recv_wall_ns = absl::GetCurrentTimeNanos();
+    const int64_t recv_wall_ns = WallClockNanos();
     const v1::PoseOut& r = read_msg_;
     const uint64_t seq = r.seq();
     int64_t sched_ns = -1, sent_ns = -1, sent_wall_ns = -1, record = -1;
@@ -883,6 +892,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     u.rss_mb_start = server_start.rss_mb;
     u.rss_mb_end = server_end.rss_mb;
     u.rss_mb_peak = server_end.hwm_mb;
+    u.anon_huge_mb_end = AnonHugePagesMb(o.server_pid);
   }
   return report;
 }

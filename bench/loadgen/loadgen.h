@@ -107,6 +107,9 @@ struct ServerUsage {
   double cpu_s_per_frame = 0;    // cpu_s / answered frames in the window
   double cpu_cores = 0;          // cpu_s / window length
   double rss_mb_start = 0, rss_mb_end = 0, rss_mb_peak = 0;  // VmRSS, VmHWM
+  // Of rss_mb_end, anonymous memory on transparent huge pages (the lookup
+  // tables' chunks, core/src/table_memory.h); -1 if unreadable.
+  double anon_huge_mb_end = -1;
 };
 
 // The whole machine over the measured window, to tell a clean measurement

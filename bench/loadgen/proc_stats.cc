@@ -45,6 +45,19 @@ ProcSample SampleProcess(int pid) {
   return s;
 }
 
+double AnonHugePagesMb(int pid) {
+  std::ifstream rollup("/proc/" + std::to_string(pid) + "/smaps_rollup");
+  std::string line;
+  const std::string key = "AnonHugePages:";
+  while (std::getline(rollup, line)) {
+    if (line.rfind(key, 0) != 0) continue;
+    std::istringstream v(line.substr(key.size()));
+    double kb = 0;
+    if (v >> kb) return kb / 1024.0;
+  }
+  return -1;
+}
+
 double LoadAverage1() {
   std::ifstream f("/proc/loadavg");
   double v = -1;

@@ -15,6 +15,11 @@ struct ProcSample {
 };
 ProcSample SampleProcess(int pid);
 
+// The process's anonymous memory on transparent huge pages (AnonHugePages of
+// /proc/PID/smaps_rollup), MiB; -1 if unreadable. Reading it walks the
+// process's page tables, so it is sampled once, at the window's end.
+double AnonHugePagesMb(int pid);
+
 // The 1-minute load average of /proc/loadavg (-1 if unreadable).
 double LoadAverage1();
 

@@ -202,9 +202,13 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   if (r.server.sampled) {
     absl::StrAppendFormat(&s,
                           "  server (pid %d): %.3f CPU cores, %.1f us CPU per frame, RSS %.1f -> "
-                          "%.1f MiB (peak %.1f)\n",
+                          "%.1f MiB (peak %.1f)",
                           o.server_pid, r.server.cpu_cores, 1e6 * r.server.cpu_s_per_frame,
                           r.server.rss_mb_start, r.server.rss_mb_end, r.server.rss_mb_peak);
+    if (r.server.anon_huge_mb_end >= 0) {
+      absl::StrAppendFormat(&s, ", %.1f MiB of it on huge pages", r.server.anon_huge_mb_end);
+    }
+    s += "\n";
   }
   absl::StrAppendFormat(&s, "  loadgen itself: %.3f CPU cores\n", r.loadgen_cpu_cores);
   if (r.machine.sampled) {
@@ -298,13 +302,11 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                       {"time_s_max", r.calibration_times_s.empty() ? 0.0
                                                                     : r.calibration_times_s.back()},
                       {"times_s", r.calibration_times_s}};
-  j["server"] = {{"sampled", r.server.sampled},
-                 {"cpu_s", r.server.cpu_s},
-                 {"cpu_cores", r.server.cpu_cores},
-                 {"cpu_us_per_frame", 1e6 * r.server.cpu_s_per_frame},
-                 {"rss_mb_start", r.server.rss_mb_start},
-                 {"rss_mb_end", r.server.rss_mb_end},
-                 {"rss_mb_peak", r.server.rss_mb_peak}};
+  j["server"] = {
+      {"sampled", r.server.sampled},           {"cpu_s", r.server.cpu_s},
+      {"cpu_cores", r.server.cpu_cores},       {"cpu_us_per_frame", 1e6 * r.server.cpu_s_per_frame},
+      {"rss_mb_start", r.server.rss_mb_start}, {"rss_mb_end", r.server.rss_mb_end},
+      {"rss_mb_peak", r.server.rss_mb_peak},   {"anon_huge_mb_end", r.server.anon_huge_mb_end}};
   j["loadgen_cpu_cores"] = r.loadgen_cpu_cores;
   j["machine"] = {
       {"sampled", r.machine.sampled},         {"cpus", r.machine.cpus},

@@ -154,6 +154,9 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_GE(r->machine.steal_cores, 0);
   EXPECT_TRUE(r->machine.kdamond_cpu_s == -1 || r->machine.kdamond_cpu_s >= 0);
   EXPECT_GT(r->server.rss_mb_end, 1);
+  // smaps_rollup is there on every kernel since 4.14.
+  EXPECT_GE(r->server.anon_huge_mb_end, 0);
+  EXPECT_LE(r->server.anon_huge_mb_end, r->server.rss_mb_end);
 
   // The window in 1 s slices holds every measured reply, and the slices'
   // counts over the window's p99 add up to the window's.
