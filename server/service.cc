@@ -11,6 +11,7 @@
 #include "absl/time/clock.h"
 #include "server/convert.h"
 #include "server/log.h"
+#include "server/wall_clock.h"
 
 namespace handlift::server {
 namespace {
@@ -103,7 +104,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
       RunOp(op);
       return;
     }
-    const int64_t receive_ns = absl::GetCurrentTimeNanos();
+    const int64_t receive_ns = WallClockNanos();
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
       if (!session) {
@@ -129,7 +130,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
         ack.set_capture_time_ns(request_.capture_time_ns());
         ack.set_server_receive_time_ns(receive_ns);
         session->FillReplyState(&ack);
-        ack.set_server_send_time_ns(absl::GetCurrentTimeNanos());
+        ack.set_server_send_time_ns(WallClockNanos());
         AddOutstanding();
         Send(std::move(ack));
         StartRead(&request_);
@@ -639,7 +640,7 @@ absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftRespons
     v1::PoseOut* out = resp->add_poses();
     out->set_seq(frame.seq());
     out->set_capture_time_ns(frame.capture_time_ns());
-    out->set_server_receive_time_ns(absl::GetCurrentTimeNanos());
+    out->set_server_receive_time_ns(WallClockNanos());
     out->set_calibration_state(v1::CALIBRATION_STATE_TRACKING);
     out->set_calibration_progress(1.0f);
     out->set_profile_source(source);
@@ -659,7 +660,7 @@ absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftRespons
       ToFrameStatus(result.status(), out->mutable_status());
       if (req.sequence()) sequence.Reset();
     }
-    out->set_server_send_time_ns(absl::GetCurrentTimeNanos());
+    out->set_server_send_time_ns(WallClockNanos());
   }
   return absl::OkStatus();
 }

@@ -6,6 +6,7 @@
 #include "absl/time/clock.h"
 #include "server/convert.h"
 #include "server/log.h"
+#include "server/wall_clock.h"
 
 namespace handlift::server {
 namespace {
@@ -117,7 +118,7 @@ void Session::Reject(const std::shared_ptr<FrameSink>& sink, uint64_t seq, int64
     FillReplyStateLocked(&out);
   }
   env_->metrics->FrameFailed(status.code());
-  out.set_server_send_time_ns(absl::GetCurrentTimeNanos());
+  out.set_server_send_time_ns(WallClockNanos());
   const int discarded = sink->Send(std::move(out));
   if (discarded > 0) {
     absl::MutexLock lock(&mu_);
@@ -169,7 +170,7 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     out.set_server_receive_time_ns(frame.receive_time_ns);
     ToFrameStatus(refuse, out.mutable_status());
     FillReplyState(&out);
-    out.set_server_send_time_ns(absl::GetCurrentTimeNanos());
+    out.set_server_send_time_ns(WallClockNanos());
     env_->metrics->FrameFailed(refuse.code());
     sink->Send(std::move(out));
     return false;
@@ -188,7 +189,7 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     EchoPoseToProto(frame.keypoints, camera_, pose.get());
     out.set_allocated_pose(pose.release());
     FillReplyState(&out);
-    const int64_t send_ns = absl::GetCurrentTimeNanos();
+    const int64_t send_ns = WallClockNanos();
     out.set_server_send_time_ns(send_ns);
     env_->metrics->FrameLifted(0, 1e-9 * static_cast<double>(send_ns - frame.receive_time_ns));
     const int discarded = sink->Send(std::move(out));
@@ -308,7 +309,7 @@ void Session::Process(Work work) {
     }
   }
 
-  const int64_t send_ns = absl::GetCurrentTimeNanos();
+  const int64_t send_ns = WallClockNanos();
   out.set_server_send_time_ns(send_ns);
   if (result.ok()) {
     env_->metrics->FrameLifted(lift_seconds,
