@@ -753,6 +753,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   kdamond_end_s = kdamond_cpu_s();
   getrusage(RUSAGE_SELF, &self_end);
   report.loadavg_end = LoadAverage1();
+  // Last: reading it walks the server's page tables, in this process's time.
+  const double server_huge_mb = o.server_pid > 0 ? AnonHugePagesMb(o.server_pid) : -1;
 
   // Drain: wait for the replies still due, then end every stream.
   const int64_t drain_deadline = NowNs() + static_cast<int64_t>(o.drain_s * 1e9);
@@ -892,7 +894,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     u.rss_mb_start = server_start.rss_mb;
     u.rss_mb_end = server_end.rss_mb;
     u.rss_mb_peak = server_end.hwm_mb;
-    u.anon_huge_mb_end = AnonHugePagesMb(o.server_pid);
+    u.anon_huge_mb_end = server_huge_mb;
   }
   return report;
 }
