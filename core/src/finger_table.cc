@@ -104,8 +104,9 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   // (Euclidean, by cell centres), by two-pass 8-neighbour propagation of the
   // nearest seed (dead reckoning; exact up to rare ties at cell level).
   // The table's block: cells, then the reached flags (zero-filled).
-  t.storage_ = internal::AllocateTableMemory(cells * (sizeof(Cell) + 1));
-  std::byte* const block = const_cast<std::byte*>(t.storage_.get());
+  std::shared_ptr<std::byte> storage = internal::AllocateTableMemory(cells * (sizeof(Cell) + 1));
+  std::byte* const block = storage.get();
+  t.storage_ = std::move(storage);
   Cell* const out_cells = std::launder(reinterpret_cast<Cell*>(block));
   std::uninitialized_value_construct_n(out_cells, cells);
   uint8_t* const reached = reinterpret_cast<uint8_t*>(block + cells * sizeof(Cell));

@@ -12,6 +12,9 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/synchronization/mutex.h"
 
+// No-ops unless built with AddressSanitizer.
+#include <sanitizer/asan_interface.h>
+
 namespace handlift::internal {
 namespace {
 
@@ -31,6 +34,9 @@ std::byte* MapChunk() {
   if (end > chunk_end) munmap(reinterpret_cast<void*>(chunk_end), end - chunk_end);
   // Advisory: where THP is off the call fails and 4 KiB pages serve.
   madvise(reinterpret_cast<void*>(aligned), kTableChunkBytes, MADV_HUGEPAGE);
+  // Under ASan a chunk is poisoned but for its live blocks, so that reads
+  // past a table or of a freed one are caught as they are on the heap.
+  ASAN_POISON_MEMORY_REGION(reinterpret_cast<void*>(aligned), kTableChunkBytes);
   return reinterpret_cast<std::byte*>(aligned);
 }
 
@@ -47,21 +53,29 @@ class TableArena {
   std::shared_ptr<std::byte> Allocate(size_t bytes) {
     const size_t slot = (std::max<size_t>(bytes, 1) + kAlignment - 1) & ~(kAlignment - 1);
     if (slot <= kTableChunkBytes) {
-      absl::MutexLock lock(&mu_);
-      Chunk* chunk = ChunkWithFreeSlotLocked(slot);
+      Chunk* chunk = nullptr;
+      uint32_t index = 0;
+      {
+        absl::MutexLock lock(&mu_);
+        chunk = ChunkWithFreeSlotLocked(slot);
+        if (chunk != nullptr) {
+          index = chunk->free_slots.back();
+          chunk->free_slots.pop_back();
+          ++chunk->live;
+        }
+      }
       if (chunk != nullptr) {
-        const uint32_t index = chunk->free_slots.back();
-        chunk->free_slots.pop_back();
-        ++chunk->live;
         std::byte* p = chunk->base + size_t{index} * slot;
+        ASAN_UNPOISON_MEMORY_REGION(p, bytes);
         // A slot may have held a freed table; fresh pages are zero anyway.
-        std::memset(p, 0, slot);
+        std::memset(p, 0, bytes);
         return std::shared_ptr<std::byte>(p,
                                           [this, chunk, index](std::byte*) { Free(chunk, index); });
       }
     }
-    auto* p = static_cast<std::byte*>(::operator new (slot, std::align_val_t{kAlignment}));
-    std::memset(p, 0, slot);
+    const size_t heap_bytes = std::max<size_t>(bytes, 1);
+    auto* p = static_cast<std::byte*>(::operator new (heap_bytes, std::align_val_t{kAlignment}));
+    std::memset(p, 0, heap_bytes);
     return std::shared_ptr<std::byte>(
         p, [](std::byte* q) { ::operator delete (q, std::align_val_t{kAlignment}); });
   }
@@ -101,8 +115,12 @@ class TableArena {
 
   void Free(Chunk* chunk, uint32_t index) {
     absl::MutexLock lock(&mu_);
+    ASAN_POISON_MEMORY_REGION(chunk->base + size_t{index} * chunk->slot_bytes, chunk->slot_bytes);
     chunk->free_slots.push_back(index);
     if (--chunk->live > 0) return;
+    // Unpoisoned first: whatever is mapped at these addresses next is not
+    // ours.
+    ASAN_UNPOISON_MEMORY_REGION(chunk->base, kTableChunkBytes);
     munmap(chunk->base, kTableChunkBytes);
     std::vector<std::unique_ptr<Chunk>>& chunks = by_slot_[chunk->slot_bytes];
     chunks.erase(

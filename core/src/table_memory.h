@@ -32,7 +32,8 @@ inline constexpr size_t kTableChunkBytes = size_t{2} << 20;
 // and go, the chunks of a size never outnumber what the most blocks of that
 // size ever live at once needed. A chunk is unmapped when its last block
 // goes. Blocks larger than a chunk, and every block when mapping a chunk
-// fails, come from operator new instead. Thread-safe. Never returns null
+// fails, come from operator new instead. Under AddressSanitizer, the bytes
+// of a chunk outside its live blocks are poisoned. Thread-safe. Never returns null
 // (operator new's bad_alloc aside).
 std::shared_ptr<std::byte> AllocateTableMemory(size_t bytes);
 

@@ -111,6 +111,32 @@ TEST(TableMemoryTest, ConcurrentAllocationsNeverOverlap) {
   for (size_t i = 1; i < all.size(); ++i) ASSERT_LE(all[i - 1] + kBytes, all[i]);
 }
 
+#if defined(__SANITIZE_ADDRESS__)
+// The chunks are not the heap, so ASan knows their blocks only as this
+// allocator tells it: a read past a table, or of a freed one, must still be
+// caught.
+TEST(TableMemoryDeathTest, AsanCatchesReadsPastABlockAndOfAFreedOne) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_DEATH(
+      {
+        auto p = AllocateTableMemory(100);
+        volatile std::byte b = p.get()[100];
+        (void)b;
+      },
+      "use-after-poison");
+  EXPECT_DEATH(
+      {
+        auto keep = AllocateTableMemory(100);  // keeps the chunk mapped
+        auto p = AllocateTableMemory(100);
+        std::byte* raw = p.get();
+        p.reset();
+        volatile std::byte b = raw[0];
+        (void)b;
+      },
+      "use-after-poison");
+}
+#endif
+
 // The kB of transparent huge pages backing the mapping that holds `p`.
 long AnonHugeKbOfMappingAt(const void* p) {
   std::ifstream smaps("/proc/self/smaps");
