@@ -9,6 +9,26 @@
 #include <string>
 
 namespace handlift::loadgen {
+namespace {
+
+// If `line` is "<key> <n> kB" (a /proc status or smaps line), its n in MiB
+// into *mib.
+bool MibOfKbLine(const std::string& line, const std::string& key, double* mib) {
+  if (line.rfind(key, 0) != 0) return false;
+  std::istringstream v(line.substr(key.size()));
+  double kb = 0;
+  if (!(v >> kb)) return false;
+  *mib = kb / 1024.0;
+  return true;
+}
+
+// Seconds per clock tick of /proc/PID/stat and /proc/stat.
+double TickSeconds() {
+  const long ticks = sysconf(_SC_CLK_TCK);
+  return 1.0 / static_cast<double>(ticks > 0 ? ticks : 100);
+}
+
+}  // namespace
 
 ProcSample SampleProcess(int pid) {
   ProcSample s;
@@ -28,18 +48,10 @@ ProcSample SampleProcess(int pid) {
     if (i == 15) stime = std::strtoll(field.c_str(), nullptr, 10);
   }
   if (utime < 0 || stime < 0) return s;
-  const long ticks = sysconf(_SC_CLK_TCK);
-  s.cpu_s = static_cast<double>(utime + stime) / static_cast<double>(ticks > 0 ? ticks : 100);
+  s.cpu_s = static_cast<double>(utime + stime) * TickSeconds();
   std::ifstream status(dir + "/status");
   while (std::getline(status, line)) {
-    auto kb = [&line](const char* key, double* out) {
-      if (line.rfind(key, 0) != 0) return;
-      std::istringstream v(line.substr(std::string(key).size()));
-      double k = 0;
-      if (v >> k) *out = k / 1024.0;
-    };
-    kb("VmRSS:", &s.rss_mb);
-    kb("VmHWM:", &s.hwm_mb);
+    if (!MibOfKbLine(line, "VmRSS:", &s.rss_mb)) MibOfKbLine(line, "VmHWM:", &s.hwm_mb);
   }
   s.ok = true;
   return s;
@@ -48,12 +60,9 @@ ProcSample SampleProcess(int pid) {
 double AnonHugePagesMb(int pid) {
   std::ifstream rollup("/proc/" + std::to_string(pid) + "/smaps_rollup");
   std::string line;
-  const std::string key = "AnonHugePages:";
+  double mib = -1;
   while (std::getline(rollup, line)) {
-    if (line.rfind(key, 0) != 0) continue;
-    std::istringstream v(line.substr(key.size()));
-    double kb = 0;
-    if (v >> kb) return kb / 1024.0;
+    if (MibOfKbLine(line, "AnonHugePages:", &mib)) return mib;
   }
   return -1;
 }
@@ -76,8 +85,7 @@ MachineSample SampleMachine() {
   for (long long& x : v) {
     if (!(f >> x)) return s;
   }
-  const long ticks = sysconf(_SC_CLK_TCK);
-  const double tick_s = 1.0 / static_cast<double>(ticks > 0 ? ticks : 100);
+  const double tick_s = TickSeconds();
   long long total = 0;
   for (long long x : v) total += x;
   s.total_s = static_cast<double>(total) * tick_s;
