@@ -51,7 +51,8 @@ struct Chunk {
 class TableArena {
  public:
   std::shared_ptr<std::byte> Allocate(size_t bytes) {
-    const size_t slot = (std::max<size_t>(bytes, 1) + kAlignment - 1) & ~(kAlignment - 1);
+    const size_t size = std::max<size_t>(bytes, 1);
+    const size_t slot = (size + kAlignment - 1) & ~(kAlignment - 1);
     if (slot <= kTableChunkBytes) {
       Chunk* chunk = nullptr;
       uint32_t index = 0;
@@ -73,9 +74,8 @@ class TableArena {
                                           [this, chunk, index](std::byte*) { Free(chunk, index); });
       }
     }
-    const size_t heap_bytes = std::max<size_t>(bytes, 1);
-    auto* p = static_cast<std::byte*>(::operator new (heap_bytes, std::align_val_t{kAlignment}));
-    std::memset(p, 0, heap_bytes);
+    auto* p = static_cast<std::byte*>(::operator new (size, std::align_val_t{kAlignment}));
+    std::memset(p, 0, size);
     return std::shared_ptr<std::byte>(
         p, [](std::byte* q) { ::operator delete (q, std::align_val_t{kAlignment}); });
   }
