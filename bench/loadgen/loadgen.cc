@@ -58,12 +58,32 @@ const char* CodeName(int code) {
   return code >= 0 && code <= 16 ? kNames[code] : "CODE_OUT_OF_RANGE";
 }
 
-// One synthetic user's stream: its camera and hand, and the keypoints of
-// every frame as wire messages (seq and capture time filled in at send).
+// One synthetic user's stream: its camera and hand, which joints every frame
+// carries, and their pixel coordinates frame by frame (u, v per joint, in
+// `joints` order).
 struct UserInput {
   v1::CameraIntrinsics camera;
   v1::Handedness hand = v1::HANDEDNESS_RIGHT;
-  std::vector<v1::FrameIn> frames;
+  std::vector<uint32_t> joints;
+  std::vector<std::vector<double>> frames_uv;
+
+  // A frame message with every keypoint in place, for SetFrame to fill in.
+  v1::FrameIn MessageTemplate() const {
+    v1::FrameIn f;
+    for (uint32_t j : joints) f.add_keypoints()->set_joint(j);
+    return f;
+  }
+  // Writes frame `i`'s coordinates into `f` (from MessageTemplate): the
+  // message is reused, so a frame costs no allocation (copying a whole
+  // FrameIn per write was ~8% of the generator's CPU in perf).
+  void SetFrame(size_t i, v1::FrameIn* f) const {
+    const std::vector<double>& uv = frames_uv[i];
+    for (int k = 0; k < f->keypoints_size(); ++k) {
+      v1::Keypoint* kp = f->mutable_keypoints(k);
+      kp->set_u_px(uv[2 * static_cast<size_t>(k)]);
+      kp->set_v_px(uv[2 * static_cast<size_t>(k) + 1]);
+    }
+  }
 };
 
 absl::StatusOr<UserInput> MakeUser(const LoadgenOptions& o, int index) {
@@ -94,18 +114,18 @@ absl::StatusOr<UserInput> MakeUser(const LoadgenOptions& o, int index) {
   std::mt19937_64 rng(so.seed * 0x2545f4914f6cdd1dull + 7);
   std::normal_distribution<double> noise(0.0, 1.0);
   const JointMask mask = o.all_joints ? kAllJointsMask : RequiredJointsMask();
+  for (int j = 0; j < kNumJoints; ++j) {
+    if (((mask >> j) & 1u) != 0) u.joints.push_back(static_cast<uint32_t>(j));
+  }
   for (const Joints3& joints : seq->joints) {
-    v1::FrameIn f;
-    for (int j = 0; j < kNumJoints; ++j) {
-      if (((mask >> j) & 1u) == 0) continue;
+    std::vector<double>& uv = u.frames_uv.emplace_back();
+    uv.reserve(2 * u.joints.size());
+    for (uint32_t j : u.joints) {
       Eigen::Vector2d px = c.Project(joints[j]);
       if (o.noise_px > 0) px += o.noise_px * Eigen::Vector2d(noise(rng), noise(rng));
-      v1::Keypoint* k = f.add_keypoints();
-      k->set_joint(static_cast<uint32_t>(j));
-      k->set_u_px(px.x());
-      k->set_v_px(px.y());
+      uv.push_back(px.x());
+      uv.push_back(px.y());
     }
-    u.frames.push_back(std::move(f));
   }
   return u;
 }
@@ -188,6 +208,7 @@ class SessionStream {
       : run_(run),
         index_(index),
         input_(input),
+        write_msg_(input->MessageTemplate()),
         calibrating_(open.calibration_state() == v1::CALIBRATION_STATE_CALIBRATING) {
     ctx_.AddMetadata("handlift-session-id", open.session_id());
     ctx_.AddMetadata("handlift-resume-token", open.resume_token());
@@ -375,12 +396,12 @@ class SessionStream {
     }
     const Queued q = unsent_.front();
     unsent_.pop_front();
-    const int n = static_cast<int>(input_->frames.size());
+    const int n = static_cast<int>(input_->frames_uv.size());
     // Play the sequence forward and back so the motion stays smooth.
     const int period = std::max(1, 2 * n - 2);
     int idx = static_cast<int>(frame_counter_++ % static_cast<uint64_t>(period));
     if (idx >= n) idx = period - idx;
-    write_msg_ = input_->frames[static_cast<size_t>(idx)];
+    input_->SetFrame(static_cast<size_t>(idx), &write_msg_);
     write_msg_.set_seq(q.seq);
     write_msg_.set_capture_time_ns(q.sched_ns);
     const int64_t sent = NowNs();
