@@ -1,8 +1,29 @@
 # One folder per area; each adds its own GoogleTest executables.
+
+# The tests' own code is built for compile speed: what they measure and
+# assert on is the libraries', built as the build type says. -O1 in the
+# Release build, -O0 in the sanitizer build (whose libraries are -O1); a
+# test whose own code does heavy work (a reference solver) says so with
+# handlift_heavy_test_code and gets -O1 in both. This takes the suite's two
+# builds about a minute less (docs/performance.md, "The suite's time").
+if(HANDLIFT_SANITIZE)
+  set(HANDLIFT_TEST_CODE_OPT -O0)
+else()
+  set(HANDLIFT_TEST_CODE_OPT -O1)
+endif()
+function(handlift_test_code target)
+  target_compile_options(${target} PRIVATE ${HANDLIFT_TEST_CODE_OPT})
+endfunction()
+function(handlift_heavy_test_code target)
+  # After handlift_test_code's flag on the command line, so this one wins.
+  target_compile_options(${target} PRIVATE -O1)
+endfunction()
+
 # handlift_add_test(NAME SOURCES... LIBS ...) builds a test and registers it with CTest.
 function(handlift_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
+  handlift_test_code(${name})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main GTest::gmock handlift_warnings)
   # Sanitizer builds run the same code several times slower (the calibrator
   # ~100x): waits for work to finish scale by HANDLIFT_TEST_TIME_SCALE. No

@@ -11,6 +11,7 @@ if(TARGET handlift)
 endif()
 
 add_library(handlift_client_test_util STATIC client_test_util.cc)
+handlift_test_code(handlift_client_test_util)
 target_link_libraries(handlift_client_test_util PUBLIC handlift_client handlift_client_tool_lib
                       PRIVATE handlift_warnings)
 target_include_directories(handlift_client_test_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

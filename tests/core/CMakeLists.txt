@@ -4,3 +4,6 @@ foreach(src ${CORE_TESTS})
   get_filename_component(name ${src} NAME_WE)
   handlift_add_test(core_${name} SOURCES ${src} LIBS handlift_core)
 endforeach()
+# Its projected-gradient reference solver is test code that does real work
+# (20.8 s under ASan at -O0 against 4.4 s at -O1).
+handlift_heavy_test_code(core_qp_test)

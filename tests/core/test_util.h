@@ -32,7 +32,11 @@ inline Keypoints2D Project(const CameraIntrinsics& cam, const Joints3& joints, J
 // camera (camera.json, fixed here: checked by the io tests), or nullopt if
 // ../shared is absent. Core tests read it without the io library.
 inline std::optional<std::vector<Joints3>> ReadStbJoints() {
-  std::ifstream in(std::string(HANDLIFT_SHARED_DIR) + "/data/stb_b1counting/joints3d.csv");
+  // Appended rather than `std::string(...) + "..."`: at -O1 GCC 12 reports a
+  // false -Warray-bounds inside that operator+.
+  std::string path = HANDLIFT_SHARED_DIR;
+  path += "/data/stb_b1counting/joints3d.csv";
+  std::ifstream in(path);
   if (!in) return std::nullopt;
   std::string line;
   std::getline(in, line);

@@ -2,6 +2,7 @@
 # tests (a real gRPC server on 127.0.0.1, ephemeral port) and tests of the
 # spawned handlift-server binary.
 add_library(handlift_server_test_util STATIC server_test_util.cc)
+handlift_test_code(handlift_server_test_util)
 target_link_libraries(handlift_server_test_util PUBLIC handlift_server_lib GTest::gtest
                       PRIVATE handlift_warnings)
 target_include_directories(handlift_server_test_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
