@@ -75,7 +75,8 @@ struct UserInput {
   }
   // Writes frame `i`'s coordinates into `f` (from MessageTemplate): the
   // message is reused, so a frame costs no allocation (copying a whole
-  // FrameIn per write was ~8% of the generator's CPU in perf).
+  // FrameIn per write was ~8% of the generator's perf samples, ~3% of its
+  // CPU when measured).
   void SetFrame(size_t i, v1::FrameIn* f) const {
     const std::vector<double>& uv = frames_uv[i];
     for (int k = 0; k < f->keypoints_size(); ++k) {
