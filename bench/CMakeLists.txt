@@ -26,6 +26,7 @@ if(HANDLIFT_BUILD_SERVICE)
   find_package(nlohmann_json 3 REQUIRED)
   add_library(handlift_loadgen_lib STATIC
     loadgen/histogram.cc
+    loadgen/host_probe.cc
     loadgen/loadgen.cc
     loadgen/proc_stats.cc
     loadgen/report.cc)

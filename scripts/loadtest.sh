@@ -152,6 +152,17 @@ print(f"{sys.argv[2]:6s} errors {r['total_errors']}  frames/s {r['achieved_fps']
       f"(x{b['rtt_p99_ratio']:.2f})  p99.9 x{b['rtt_p99_9_ratio']:.2f}  "
       f"from-schedule p99 x{b['rtt_from_schedule_p99_ratio']:.2f}  "
       f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame, RSS {r['server']['rss_mb_peak']:.0f} MiB")
+# The host's pauses in each window (the loadgen's real-time probe), so a
+# ratio skewed by the machine rather than the server can be seen as such.
+e = json.load(open(sys.argv[1].replace("-service.json", "-echo.json")))
+def host(x):
+    h = x.get("host_probe", {})
+    if not h.get("ran"):
+        return "not run"
+    return (f"{h['late_count']} wake-ups >= {h['threshold_ms']:g} ms late, "
+            f"{h['late_total_ms']:.1f} ms in all, latest {h['max_late_ms']:.1f} ms, "
+            f"work unit p50 {h['work_us_p50']:.2f} us")
+print(f"{'':6s} host probe: service {host(r)}; echo {host(e)}")
 EOF
   else
     grep -h "vs echo" "$out/$name-service.txt" || true

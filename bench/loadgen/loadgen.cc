@@ -20,6 +20,7 @@
 #include "absl/time/time.h"
 #include "handlift/core/synth.h"
 #include "handlift/v1/handlift.grpc.pb.h"
+#include "loadgen/host_probe.h"
 #include "loadgen/proc_stats.h"
 
 namespace handlift::loadgen {
@@ -603,6 +604,12 @@ absl::Status Validate(const LoadgenOptions& o) {
   if (o.calibration_frames < 0) return bad("--calibration-frames: must be >= 0");
   if (o.max_client_queue < 1) return bad("--max-client-queue: must be >= 1");
   if (!(o.open_timeout_s > 0)) return bad("open timeout: must be > 0");
+  if (!(o.host_probe_ms >= 0) || o.host_probe_ms > 1000) {
+    return bad("--host-probe-ms: must be in [0, 1000] (0: off)");
+  }
+  if (!(o.host_probe_threshold_ms >= 0) || o.host_probe_threshold_ms > 10000) {
+    return bad("--host-probe-threshold-ms: must be in [0, 10000]");
+  }
   return absl::OkStatus();
 }
 
@@ -704,6 +711,18 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     for (const auto& [k, v] : run.errors) absl::StrAppend(&why, " ", k, " x", v);
     return absl::UnavailableError(absl::StrCat("no session could be opened:", why));
   }
+  // Before the traffic: starting its threads takes a while, and must not
+  // delay the window's first sends. It counts from the window's start.
+  std::unique_ptr<HostProbe> host_probe;
+  if (o.host_probe_ms > 0) {
+    auto probe = HostProbe::Start(static_cast<int64_t>(o.host_probe_ms * 1e6),
+                                  static_cast<int64_t>(o.host_probe_threshold_ms * 1e6));
+    if (probe.ok()) {
+      host_probe = *std::move(probe);
+    } else {
+      report.host_probe.not_run_reason = std::string(probe.status().message());
+    }
+  }
   for (auto& s : streams) s->Start();
 
   const int n = static_cast<int>(streams.size());
@@ -735,6 +754,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     machine_start = SampleMachine();
     kdamond_start_s = kdamond_cpu_s();
     getrusage(RUSAGE_SELF, &self_start);
+    if (host_probe) host_probe->CountFrom(now);
     run.measure_end_ns.store(now + static_cast<int64_t>(o.duration_s * 1e9));
     run.measure_start_ns.store(now);
   };
@@ -775,6 +795,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   kdamond_end_s = kdamond_cpu_s();
   getrusage(RUSAGE_SELF, &self_end);
   report.loadavg_end = LoadAverage1();
+  HostProbeResult probed;
+  if (host_probe) probed = host_probe->Stop();
   // Last: reading it walks the server's page tables, in this process's time.
   const double server_huge_mb = o.server_pid > 0 ? AnonHugePagesMb(o.server_pid) : -1;
 
@@ -875,6 +897,16 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
       out.send_lag_max_ms = 1e-6 * static_cast<double>(slice.send_lag_max_ns);
       out.server_time_max_ms = 1e-6 * static_cast<double>(slice.server_time_max_ns);
       out.over_window_p99 = slice.rtt_scheduled.CountAbove(window_p99);
+      if (host_probe) out.host_late_max_ms = 0;
+    }
+    // The probe's late wake-ups, into the slices their deadlines fall in.
+    for (const LateWakeup& w : probed.late) {
+      const int64_t at = w.deadline_ns - run.measure_start_ns.load();
+      if (at < 0 || run.slice_ns <= 0) continue;
+      const auto k = static_cast<size_t>(at / run.slice_ns);
+      if (k >= report.intervals.size()) continue;
+      double& worst = report.intervals[k].host_late_max_ms;
+      worst = std::max(worst, 1e-6 * static_cast<double>(w.late_ns));
     }
     const bool any_calibration = report.sessions_calibrating > 0;
     report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
@@ -905,6 +937,19 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
       m.other_cores -= (server_end.cpu_s - server_start.cpu_s) / w;
     }
     if (!kdamonds.empty()) m.kdamond_cpu_s = kdamond_end_s - kdamond_start_s;
+  }
+  if (host_probe) {
+    HostProbeSummary& h = report.host_probe;
+    h.ran = true;
+    h.period_ms = 1e-6 * static_cast<double>(host_probe->period_ns());
+    h.threshold_ms = 1e-6 * static_cast<double>(host_probe->threshold_ns());
+    h.cpus = probed.cpus;
+    h.wakeups = probed.wakeups;
+    h.late_count = probed.late_count;
+    h.late_total_ms = 1e-6 * static_cast<double>(probed.late_total_ns);
+    h.max_late_ms = 1e-6 * static_cast<double>(probed.max_late_ns);
+    h.work_us_p50 = 1e-3 * static_cast<double>(probed.work.Quantile(0.5));
+    h.work_us_p99 = 1e-3 * static_cast<double>(probed.work.Quantile(0.99));
   }
   if (o.server_pid > 0 && server_start.ok && server_end.ok) {
     ServerUsage& u = report.server;

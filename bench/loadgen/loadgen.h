@@ -61,6 +61,14 @@ struct LoadgenOptions {
   // one-way latencies are reported.
   int server_pid = 0;
   double open_timeout_s = 10;
+  // > 0: one real-time thread per CPU wakes this often during the measured
+  // window and counts wake-ups at least host_probe_threshold_ms late
+  // (host_probe.h): the time the host did not run this VM's CPUs, which
+  // steal time may not show. Needs SCHED_FIFO (root); refused, the report
+  // says so and the run goes on. Costs ~1000 context switches a second
+  // at the default 2 ms on 2 CPUs.
+  double host_probe_ms = 2;
+  double host_probe_threshold_ms = 1;
   // Keep a record of every frame scheduled in the measured window
   // (LoadReport::frames, 64 bytes each: 46 MB for 200 sessions x 60 Hz x 60 s).
   bool record_frames = false;
@@ -85,6 +93,9 @@ struct IntervalSummary {
   // Of this slice's replies: how many took longer than the whole window's
   // p99 from the scheduled send.
   int64_t over_window_p99 = 0;
+  // The host probe's latest wake-up due in this slice, if it was at least the
+  // threshold late; 0 if none was; -1 if the probe did not run.
+  double host_late_max_ms = -1;
 };
 
 // One frame of the measured window (LoadgenOptions::record_frames). Times in
@@ -123,6 +134,20 @@ struct MachineUsage {
   // The kernel's DAMON threads (kdamond.N), -1 if none runs. Their periodic
   // bursts of CPU reach open-loop tails on small machines (docs/performance.md).
   double kdamond_cpu_s = -1;
+};
+
+// What the host probe saw over the measured window (LoadgenOptions::host_probe_ms).
+struct HostProbeSummary {
+  bool ran = false;
+  std::string not_run_reason;  // when asked for but refused (no SCHED_FIFO)
+  double period_ms = 0, threshold_ms = 0;
+  int cpus = 0;
+  int64_t wakeups = 0;
+  int64_t late_count = 0;    // at least threshold_ms late
+  double late_total_ms = 0;  // their lateness summed
+  double max_late_ms = 0;    // of every wake-up
+  // The probe's fixed work unit (HostProbeResult::work), microseconds.
+  double work_us_p50 = 0, work_us_p99 = 0;
 };
 
 struct LoadReport {
@@ -182,6 +207,7 @@ struct LoadReport {
   ServerUsage server;
   double loadgen_cpu_cores = 0;  // the generator's own CPU over the window
   MachineUsage machine;
+  HostProbeSummary host_probe;
   double loadavg_start = 0, loadavg_end = 0;
 };
 

@@ -42,6 +42,12 @@ round-trip latency, throughput, drops, errors and calibration times.
                             session calibrates)
   --max-client-queue N      unsent frames per session before the oldest is dropped (1000)
   --server-pid PID          sample the server's CPU and RSS from /proc (same machine)
+  --host-probe-ms MS        a real-time thread per CPU wakes every MS during the window
+                            and counts wake-ups late by --host-probe-threshold-ms or
+                            more: time the host did not run this machine's CPUs,
+                            which steal time may not show (default 2; 0 = off;
+                            needs root, else reported as not run)
+  --host-probe-threshold-ms MS  (default 1)
   --json PATH               write the report as JSON
   --frames-csv PATH         write every measured frame's times as CSV (ms from the
                             window's start; 64 bytes of memory per frame while running)
@@ -145,6 +151,10 @@ int main(int argc, char** argv) {
       ok = integer(&o.max_client_queue);
     } else if (a == "--server-pid") {
       ok = integer(&o.server_pid);
+    } else if (a == "--host-probe-ms") {
+      ok = dbl(&o.host_probe_ms);
+    } else if (a == "--host-probe-threshold-ms") {
+      ok = dbl(&o.host_probe_threshold_ms);
     } else if (a == "--json") {
       json_path = v;
     } else if (a == "--frames-csv") {

@@ -99,15 +99,31 @@ std::string SlicesLines(const LoadReport& r) {
         i.to_server.count > 0 ? absl::StrFormat("send->server p99 %7.3f max %8.3f; ",
                                                 i.to_server.p99_ms, i.to_server.max_ms)
                               : std::string();
+    const std::string host = i.host_late_max_ms >= 0
+                                 ? absl::StrFormat("; host late max %7.3f", i.host_late_max_ms)
+                                 : std::string();
     absl::StrAppendFormat(
-        &s, "    at %6.1f s: %5d over (%4.1f%%), p99 %7.3f max %8.3f ms; %ssend lag max %7.3f; "
-            "server max %7.3f\n",
+        &s,
+        "    at %6.1f s: %5d over (%4.1f%%), p99 %7.3f max %8.3f ms; %ssend lag max %7.3f; "
+        "server max %7.3f%s\n",
         i.start_s, i.over_window_p99,
         over > 0 ? 100.0 * static_cast<double>(i.over_window_p99) / static_cast<double>(over) : 0.0,
         i.rtt_scheduled.p99_ms, i.rtt_scheduled.max_ms, to_server, i.send_lag_max_ms,
-        i.server_time_max_ms);
+        i.server_time_max_ms, host);
   }
   return s;
+}
+
+std::string HostProbeLine(const HostProbeSummary& h, double asked_ms) {
+  if (!h.ran) {
+    if (asked_ms <= 0) return "";
+    return absl::StrCat("  host probe: not run: ", h.not_run_reason, "\n");
+  }
+  return absl::StrFormat(
+      "  host probe (a real-time thread per CPU, every %g ms): %d of %d wake-ups %g ms or more "
+      "late, %.1f ms in all; latest %.3f ms; its fixed work unit p50 %.2f us, p99 %.2f us\n",
+      h.period_ms, h.late_count, h.wakeups, h.threshold_ms, h.late_total_ms, h.max_late_ms,
+      h.work_us_p50, h.work_us_p99);
 }
 
 json IntervalsJson(const LoadReport& r) {
@@ -118,7 +134,8 @@ json IntervalsJson(const LoadReport& r) {
                       {"send_to_server_receive", LatencyJson(i.to_server)},
                       {"send_lag_max", i.send_lag_max_ms},
                       {"server_receive_to_send_max", i.server_time_max_ms},
-                      {"over_window_p99", i.over_window_p99}});
+                      {"over_window_p99", i.over_window_p99},
+                      {"host_late_max_ms", i.host_late_max_ms}});
   }
   return {{"interval_s", r.interval_s}, {"slices", slices}};
 }
@@ -227,6 +244,7 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
     }
     s += "\n";
   }
+  s += HostProbeLine(r.host_probe, o.host_probe_ms);
   if (baseline != nullptr) {
     const Ratios q = Compare(r, *baseline);
     absl::StrAppendFormat(
@@ -265,7 +283,9 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"hands", HandsName(o.hands)},
                   {"sequence_frames", o.sequence_frames},
                   {"calibration_frames", o.calibration_frames},
-                  {"server_pid", o.server_pid}};
+                  {"server_pid", o.server_pid},
+                  {"host_probe_ms", o.host_probe_ms},
+                  {"host_probe_threshold_ms", o.host_probe_threshold_ms}};
   j["sessions_opened"] = r.sessions_opened;
   j["warmup_used_s"] = r.warmup_used_s;
   j["window_start_monotonic_ns"] = r.window_start_monotonic_ns;
@@ -312,6 +332,17 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
       {"sampled", r.machine.sampled},         {"cpus", r.machine.cpus},
       {"busy_cores", r.machine.busy_cores},   {"other_cores", r.machine.other_cores},
       {"steal_cores", r.machine.steal_cores}, {"kdamond_cpu_s", r.machine.kdamond_cpu_s}};
+  j["host_probe"] = {{"ran", r.host_probe.ran},
+                     {"not_run_reason", r.host_probe.not_run_reason},
+                     {"period_ms", r.host_probe.period_ms},
+                     {"threshold_ms", r.host_probe.threshold_ms},
+                     {"cpus", r.host_probe.cpus},
+                     {"wakeups", r.host_probe.wakeups},
+                     {"late_count", r.host_probe.late_count},
+                     {"late_total_ms", r.host_probe.late_total_ms},
+                     {"max_late_ms", r.host_probe.max_late_ms},
+                     {"work_us_p50", r.host_probe.work_us_p50},
+                     {"work_us_p99", r.host_probe.work_us_p99}};
   j["loadavg_1min"] = {{"start", r.loadavg_start}, {"end", r.loadavg_end}};
   if (baseline != nullptr) {
     const Ratios q = Compare(r, *baseline);

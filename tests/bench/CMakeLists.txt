@@ -3,6 +3,9 @@
 handlift_add_test(ceres_lifter_test SOURCES ceres_lifter_test.cc LIBS handlift_ceres handlift_core)
 # server/ is configured before tests/, bench/ after (its library is resolved
 # at generate time).
+if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH)
+  handlift_add_test(host_probe_test SOURCES host_probe_test.cc LIBS handlift_loadgen_lib)
+endif()
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH AND TARGET handlift-server)
   handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib)
   target_compile_definitions(loadgen_smoke_test PRIVATE

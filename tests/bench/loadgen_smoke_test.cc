@@ -170,6 +170,30 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
     EXPECT_LE(i.rtt_scheduled.max_ms, r->rtt_scheduled.max_ms);
     EXPECT_GE(i.send_lag_max_ms, 0);
     EXPECT_GT(i.server_time_max_ms, 0);
+    // The host probe ran (root) or said why not; each slice's figure is
+    // within the window's.
+    if (r->host_probe.ran) {
+      EXPECT_GE(i.host_late_max_ms, 0);
+      EXPECT_LE(i.host_late_max_ms, r->host_probe.max_late_ms);
+    } else {
+      EXPECT_EQ(i.host_late_max_ms, -1);
+    }
+  }
+  if (r->host_probe.ran) {
+    // 2 ms a CPU over the 2 s window, ~1000 each.
+    EXPECT_EQ(r->host_probe.cpus, static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN)));
+    EXPECT_GT(r->host_probe.wakeups, 200 * r->host_probe.cpus);
+    EXPECT_LE(r->host_probe.wakeups, 1100 * r->host_probe.cpus);
+    EXPECT_LE(r->host_probe.late_count, r->host_probe.wakeups);
+    EXPECT_DOUBLE_EQ(r->host_probe.period_ms, 2);
+    EXPECT_DOUBLE_EQ(r->host_probe.threshold_ms, 1);
+    EXPECT_GT(r->host_probe.work_us_p50, 0);
+    EXPECT_LE(r->host_probe.work_us_p50, r->host_probe.work_us_p99);
+    EXPECT_NE(HumanSummary(*r).find("host probe (a real-time thread per CPU, every 2 ms)"),
+              std::string::npos);
+  } else {
+    EXPECT_FALSE(r->host_probe.not_run_reason.empty());
+    EXPECT_NE(HumanSummary(*r).find("host probe: not run: "), std::string::npos);
   }
   EXPECT_EQ(in_slices, r->rtt_scheduled.count);
   EXPECT_LE(over, r->rtt_scheduled.count / 100);

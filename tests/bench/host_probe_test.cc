@@ -1,0 +1,167 @@
+// The load generator's host probe (bench/loadgen/host_probe.h): what it
+// counts, and that it sees a CPU taken from it. The CPU is taken by a
+// higher-priority real-time thread here, standing in for a hypervisor.
+#include "loadgen/host_probe.h"
+
+#include <pthread.h>
+#include <sched.h>
+#include <time.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <thread>
+
+#include "gtest/gtest.h"
+
+namespace handlift::loadgen {
+namespace {
+
+int64_t MonotonicNs() {
+  timespec t{};
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return static_cast<int64_t>(t.tv_sec) * 1'000'000'000 + t.tv_nsec;
+}
+
+int AllowedCpus() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  if (sched_getaffinity(0, sizeof set, &set) != 0) return 0;
+  return CPU_COUNT(&set);
+}
+
+int FirstAllowedCpu() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  if (sched_getaffinity(0, sizeof set, &set) != 0) return -1;
+  for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {
+    if (CPU_ISSET(cpu, &set)) return cpu;
+  }
+  return -1;
+}
+
+// Whether this process may run SCHED_FIFO threads at all, found out on a
+// thread of its own, independently of the probe.
+bool MayUseFifo() {
+  bool ok = false;
+  std::thread t([&ok] {
+    sched_param p{};
+    p.sched_priority = 1;
+    ok = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p) == 0;
+  });
+  t.join();
+  return ok;
+}
+
+// The probe, or a skip when the process may not use SCHED_FIFO (then Start
+// must have refused with FailedPrecondition, which is checked).
+#define START_OR_SKIP(probe, period_ns, threshold_ns)                                \
+  auto probe##_or = HostProbe::Start(period_ns, threshold_ns);                       \
+  if (!MayUseFifo()) {                                                               \
+    ASSERT_FALSE(probe##_or.ok());                                                   \
+    EXPECT_EQ(probe##_or.status().code(), absl::StatusCode::kFailedPrecondition)     \
+        << probe##_or.status();                                                      \
+    GTEST_SKIP() << "no SCHED_FIFO for this process (not root): the probe refused, " \
+                    "as it should";                                                  \
+  }                                                                                  \
+  ASSERT_TRUE(probe##_or.ok()) << probe##_or.status();                               \
+  std::unique_ptr<HostProbe> probe = *std::move(probe##_or)
+
+TEST(HostProbeTest, RejectsABadPeriodOrThreshold) {
+  EXPECT_EQ(HostProbe::Start(0, 1'000'000).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(HostProbe::Start(-5, 1'000'000).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(HostProbe::Start(1'000'000, -1).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(HostProbeTest, ThresholdZeroRecordsEveryCountedWakeup) {
+  START_OR_SKIP(probe, 1'000'000, 0);
+  const int64_t from = MonotonicNs();
+  probe->CountFrom(from);
+  std::this_thread::sleep_for(std::chrono::milliseconds(60));
+  const HostProbeResult r = probe->Stop();
+  EXPECT_EQ(r.cpus, AllowedCpus());
+  // ~60 a CPU at 1 ms; far fewer only if the machine is badly overloaded.
+  EXPECT_GE(r.wakeups, 10 * r.cpus);
+  EXPECT_LE(r.wakeups, 70 * r.cpus);
+  EXPECT_EQ(r.late_count, r.wakeups);
+  ASSERT_EQ(static_cast<int64_t>(r.late.size()), r.wakeups);
+  int64_t total = 0, max = 0;
+  for (size_t i = 0; i < r.late.size(); ++i) {
+    const LateWakeup& w = r.late[i];
+    EXPECT_GE(w.deadline_ns, from);
+    EXPECT_GE(w.late_ns, 0);
+    EXPECT_GE(w.cpu, 0);
+    if (i > 0) {
+      EXPECT_LE(r.late[i - 1].deadline_ns, w.deadline_ns);
+    }
+    total += w.late_ns;
+    max = std::max(max, w.late_ns);
+  }
+  EXPECT_EQ(r.late_total_ns, total);
+  EXPECT_EQ(r.max_late_ns, max);
+  // One work unit timed per counted wake-up; real work takes some time.
+  EXPECT_EQ(r.work.count(), r.wakeups);
+  EXPECT_GT(r.work.min_ns(), 0);
+  EXPECT_LE(r.work.Quantile(0.5), r.work.max_ns());
+}
+
+TEST(HostProbeTest, CountsNothingBeforeCountFrom) {
+  START_OR_SKIP(probe, 1'000'000, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  const HostProbeResult r = probe->Stop();
+  EXPECT_EQ(r.wakeups, 0);
+  EXPECT_EQ(r.late_count, 0);
+  EXPECT_TRUE(r.late.empty());
+  EXPECT_EQ(r.work.count(), 0);
+}
+
+TEST(HostProbeTest, SeesACpuTakenFromIt) {
+  const int cpu = FirstAllowedCpu();
+  ASSERT_GE(cpu, 0);
+  START_OR_SKIP(probe, 1'000'000, 5'000'000);
+  probe->CountFrom(MonotonicNs());
+  std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  // A real-time thread one priority above the probe's holds `cpu` for 30 ms
+  // without sleeping, as a hypervisor holding a vCPU would.
+  constexpr int64_t kHoldNs = 30'000'000;
+  std::atomic<int64_t> held_from{0}, held_to{0};
+  std::atomic<bool> started{false};
+  std::thread hog([&] {
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET(cpu, &one);
+    sched_param p{};
+    p.sched_priority = 2;
+    const bool ok = pthread_setaffinity_np(pthread_self(), sizeof one, &one) == 0 &&
+                    pthread_setschedparam(pthread_self(), SCHED_FIFO, &p) == 0;
+    started.store(ok);
+    if (!ok) return;
+    const int64_t t0 = MonotonicNs();
+    held_from.store(t0);
+    while (MonotonicNs() - t0 < kHoldNs) {
+    }
+    held_to.store(MonotonicNs());
+  });
+  hog.join();
+  ASSERT_TRUE(started.load()) << "could not start the higher-priority thread";
+  std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  const HostProbeResult r = probe->Stop();
+  // The probe's thread on that CPU was due within a period of the hold's
+  // start (or during it) and woke only when the hold ended.
+  bool seen = false;
+  for (const LateWakeup& w : r.late) {
+    EXPECT_GE(w.late_ns, 5'000'000);
+    if (w.cpu == cpu && w.deadline_ns <= held_from.load() + 1'000'000 &&
+        w.deadline_ns + w.late_ns >= held_to.load()) {
+      EXPECT_GE(w.late_ns, kHoldNs - 2'000'000);
+      seen = true;
+    }
+  }
+  EXPECT_TRUE(seen) << r.late.size() << " late wake-ups, none on cpu " << cpu << " during the hold";
+  EXPECT_GE(r.max_late_ns, kHoldNs - 2'000'000);
+  EXPECT_GE(r.late_count, 1);
+}
+
+}  // namespace
+}  // namespace handlift::loadgen
