@@ -38,6 +38,10 @@ std::vector<Flag> Flags(ParsedConfig* c) {
       {"calibration-nice", Kind::kInt,
        "nice increment of the calibration threads (0..19): how far solves yield to lifts",
        &o->calibration_nice},
+      {"calibration-idle", Kind::kBool,
+       "run the calibration threads under SCHED_IDLE: solves use only CPU no frame wants (frames' "
+       "tail unaffected; on a saturated machine calibrations wait)",
+       &o->calibration_idle},
       {"control-workers", Kind::kInt, "threads for unary RPCs", &o->control_workers},
       {"calibration-frames", Kind::kInt, "default calibration window in frames (~2 s at 60 Hz)",
        &o->calibration_frames},

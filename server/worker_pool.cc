@@ -1,6 +1,7 @@
 #include "server/worker_pool.h"
 
 #include <pthread.h>
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -9,8 +10,8 @@
 
 namespace handlift::server {
 
-WorkerPool::WorkerPool(std::string name, int threads, int nice_increment)
-    : name_(std::move(name)), nice_increment_(nice_increment) {
+WorkerPool::WorkerPool(std::string name, int threads, WorkerPriority priority)
+    : name_(std::move(name)), priority_(priority) {
   if (threads < 1) threads = 1;
   threads_.reserve(threads);
   for (int i = 0; i < threads; ++i) threads_.emplace_back([this, i] { Run(i); });
@@ -46,11 +47,17 @@ void WorkerPool::Run(int index) {
   // Thread names show up in top -H, perf and gdb (15 chars max).
   std::string tname = absl::StrCat(name_.substr(0, 11), "-", index);
   pthread_setname_np(pthread_self(), tname.substr(0, 15).c_str());
-  if (nice_increment_ > 0) {
+  if (priority_.nice_increment > 0) {
     // On Linux, nice is per thread when addressed by tid.
     const pid_t tid = static_cast<pid_t>(::syscall(SYS_gettid));
     const int current = ::getpriority(PRIO_PROCESS, static_cast<id_t>(tid));
-    ::setpriority(PRIO_PROCESS, static_cast<id_t>(tid), current + nice_increment_);
+    ::setpriority(PRIO_PROCESS, static_cast<id_t>(tid), current + priority_.nice_increment);
+  }
+  if (priority_.idle_policy) {
+    sched_param param{};
+    param.sched_priority = 0;
+    // Best effort, as the nice: a pool that cannot yield still works.
+    pthread_setschedparam(pthread_self(), SCHED_IDLE, &param);
   }
   while (true) {
     absl::AnyInvocable<void() &&> task;

@@ -1,7 +1,7 @@
 // A fixed set of threads running posted tasks in FIFO order. The service
 // runs lifting on one pool and calibration solves (and offline batches) on a
-// second pool whose threads have a lower OS priority (nice), so solves never
-// delay a frame on a loaded machine.
+// second pool whose threads have a lower OS priority (SCHED_IDLE or nice),
+// so solves never delay a frame on a loaded machine.
 #ifndef HANDLIFT_SERVER_WORKER_POOL_H_
 #define HANDLIFT_SERVER_WORKER_POOL_H_
 
@@ -15,11 +15,22 @@
 
 namespace handlift::server {
 
+// How a pool's threads yield to the rest of the process.
+struct WorkerPriority {
+  // > 0 lowers the threads' priority (Linux per-thread nice; ignored where
+  // not permitted).
+  int nice_increment = 0;
+  // Linux SCHED_IDLE: the threads run only on a CPU no normal thread wants,
+  // and a normal thread waking preempts them at once (nice alone lets them
+  // finish their slice first). Any process may lower a thread to it; where
+  // refused the nice increment still applies.
+  bool idle_policy = false;
+};
+
 class WorkerPool {
  public:
-  // `threads` >= 1. `nice_increment` > 0 lowers the threads' priority
-  // (Linux per-thread nice; ignored where not permitted).
-  WorkerPool(std::string name, int threads, int nice_increment = 0);
+  // `threads` >= 1.
+  WorkerPool(std::string name, int threads, WorkerPriority priority = {});
   // Shutdown().
   ~WorkerPool();
   WorkerPool(const WorkerPool&) = delete;
@@ -42,7 +53,7 @@ class WorkerPool {
   void Run(int index);
 
   const std::string name_;
-  const int nice_increment_;
+  const WorkerPriority priority_;
   mutable absl::Mutex mu_;
   std::deque<absl::AnyInvocable<void() &&>> queue_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;

@@ -47,6 +47,8 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(Parse({"--track-search-every=5"})->options.lift_options.track_search_every, 5);
   EXPECT_EQ(d->options.calibration_nice, 10);
   EXPECT_EQ(Parse({"--calibration-nice=0"})->options.calibration_nice, 0);
+  EXPECT_FALSE(d->options.calibration_idle);
+  EXPECT_TRUE(Parse({"--calibration-idle"})->options.calibration_idle);
   EXPECT_TRUE(Parse({}, {{"HANDLIFT_MUTEX_DEADLOCK_DETECTION", "1"}})->mutex_deadlock_detection);
   EXPECT_THAT(UsageText(), HasSubstr("HANDLIFT_METRICS_LISTEN"));
 }
