@@ -160,7 +160,7 @@ def host(x):
     if not h.get("ran"):
         return "not run"
     return (f"{h['late_count']} wake-ups >= {h['threshold_ms']:g} ms late, "
-            f"{h['late_total_ms']:.1f} ms in all, latest {h['max_late_ms']:.1f} ms, "
+            f"{h['late_total_ms']:.1f} ms in all, the worst {h['max_late_ms']:.1f} ms, "
             f"work unit p50 {h['work_us_p50']:.2f} us")
 print(f"{'':6s} host probe: service {host(r)}; echo {host(e)}")
 EOF

@@ -93,8 +93,8 @@ struct IntervalSummary {
   // Of this slice's replies: how many took longer than the whole window's
   // p99 from the scheduled send.
   int64_t over_window_p99 = 0;
-  // The host probe's latest wake-up due in this slice, if it was at least the
-  // threshold late; 0 if none was; -1 if the probe did not run.
+  // How late the probe's worst wake-up due in this slice was, if at least
+  // the threshold; 0 if none was that late; -1 if the probe did not run.
   double host_late_max_ms = -1;
 };
 

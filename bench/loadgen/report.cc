@@ -121,7 +121,7 @@ std::string HostProbeLine(const HostProbeSummary& h, double asked_ms) {
   }
   return absl::StrFormat(
       "  host probe (a real-time thread per CPU, every %g ms): %d of %d wake-ups %g ms or more "
-      "late, %.1f ms in all; latest %.3f ms; its fixed work unit p50 %.2f us, p99 %.2f us\n",
+      "late, %.1f ms in all, the worst %.3f ms; its fixed work unit p50 %.2f us, p99 %.2f us\n",
       h.period_ms, h.late_count, h.wakeups, h.threshold_ms, h.late_total_ms, h.max_late_ms,
       h.work_us_p50, h.work_us_p99);
 }
