@@ -17,7 +17,8 @@
 #   server/handlift-server and bench/handlift-loadgen; LOADTEST_OPEN_SESSIONS,
 #   LOADTEST_RATE, LOADTEST_OPEN_DURATION, LOADTEST_CLOSED_SESSIONS,
 #   LOADTEST_WINDOW, LOADTEST_CLOSED_DURATION, LOADTEST_WORKERS (server
-#   --workers, default 0 = one per core) override the scenario;
+#   --workers, default 0 = one per core), LOADTEST_WARMUP_MAX (the service's
+#   warm-up cap, default 240 s) override the scenario;
 #   LOADTEST_SERVER_FLAGS adds flags to the service (not the echo) server,
 #   e.g. "--calibration-nice 0"; LOADTEST_LOADGEN_FLAGS adds flags to both
 #   load generator runs, e.g. "--pollers 2"; LOADTEST_FRAMES=1 also writes
@@ -60,6 +61,11 @@ open_duration=${LOADTEST_OPEN_DURATION:-60}
 closed_sessions=${LOADTEST_CLOSED_SESSIONS:-256}
 window=${LOADTEST_WINDOW:-1}
 closed_duration=${LOADTEST_CLOSED_DURATION:-30}
+# The service's window starts when every session has calibrated, or after
+# this many seconds. 240: on a slow day 200 calibrations at nice 10 took up to
+# 155 s here, and a window started with solves running measures them
+# (docs/performance.md, session 14).
+warmup_max=${LOADTEST_WARMUP_MAX:-240}
 workers=${LOADTEST_WORKERS:-0}
 if ((quick)); then open_duration=10; closed_duration=10; fi
 
@@ -121,7 +127,7 @@ run_pair() {
   # shellcheck disable=SC2086
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
     --baseline "$out/$name-echo.json" --json "$out/$name-service.json" \
-    --warmup-until-calibrated --warmup-max 120 "${service_frames[@]}" "$@" \
+    --warmup-until-calibrated --warmup-max "$warmup_max" "${service_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} |
     tee "$out/$name-service.txt"
   stop_server

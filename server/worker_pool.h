@@ -1,7 +1,8 @@
 // A fixed set of threads running posted tasks in FIFO order. The service
 // runs lifting on one pool and calibration solves (and offline batches) on a
-// second pool whose threads have a lower OS priority (SCHED_IDLE or nice),
-// so solves never delay a frame on a loaded machine.
+// second pool whose threads have a lower OS priority (nice, or SCHED_IDLE),
+// so solves yield to frames on a loaded machine. How far nice 10 yields,
+// and what SCHED_IDLE trades for more: docs/operations.md.
 #ifndef HANDLIFT_SERVER_WORKER_POOL_H_
 #define HANDLIFT_SERVER_WORKER_POOL_H_
 
