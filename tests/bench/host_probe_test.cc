@@ -144,7 +144,10 @@ TEST(HostProbeTest, SeesACpuTakenFromIt) {
     held_to.store(MonotonicNs());
   });
   hog.join();
-  ASSERT_TRUE(started.load()) << "could not start the higher-priority thread";
+  if (!started.load()) {
+    GTEST_SKIP() << "no thread may run above the probe's real-time priority here "
+                    "(RLIMIT_RTPRIO?)";
+  }
   std::this_thread::sleep_for(std::chrono::milliseconds(10));
   const HostProbeResult r = probe->Stop();
   // The probe's thread on that CPU was due within a period of the hold's
