@@ -27,8 +27,8 @@ void SleepUntil(int64_t deadline_ns) {
   }
 }
 
-// Four independent multiply-add recurrences, 256 steps each: ~1000 cycles
-// of floating-point work that no compiler may shorten (without -ffast-math
+// Four independent multiply-add recurrences, 256 steps each: ~1000-2000
+// cycles of floating-point work that no compiler may shorten (without -ffast-math
 // the recurrences cannot be reassociated), and that touches no memory.
 double WorkUnit(double seed) {
   double a = seed, b = seed + 1, c = seed + 2, d = seed + 3;

@@ -6,8 +6,10 @@
 // paused). The guest cannot see this as steal time unless the hypervisor
 // reports it, and some do not; the load tests' tails then look like the
 // server's. A SCHED_FIFO thread is not delayed by other tasks of the guest,
-// so a wake-up far past its deadline means the CPU was not running the
-// guest (or ran with interrupts off: in a healthy kernel, far shorter).
+// only by its kernel's sections that cannot be preempted (interrupts off,
+// or kernel code on a non-preemptible kernel: usually well under a
+// millisecond), so a wake-up far past its deadline means the CPU was not
+// running the guest.
 // Linux only.
 #ifndef HANDLIFT_BENCH_LOADGEN_HOST_PROBE_H_
 #define HANDLIFT_BENCH_LOADGEN_HOST_PROBE_H_
@@ -38,8 +40,8 @@ struct HostProbeResult {
   int64_t late_total_ns = 0;     // their lateness, summed
   std::vector<LateWakeup> late;  // the first kMaxRecorded of them, by deadline
   // After each counted wake-up the thread times a fixed piece of arithmetic
-  // (~1 us): how fast the host runs the CPU (its other hyperthread, clock,
-  // or preemption) against another window's.
+  // (~0.6 us on the project's machine): how fast the host runs the CPU (its other hyperthread,
+  // clock, or preemption) against another window's.
   Histogram work;
 };
 
