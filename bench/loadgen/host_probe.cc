@@ -12,13 +12,14 @@
 #include "absl/strings/str_cat.h"
 
 namespace handlift::loadgen {
-namespace {
 
 int64_t MonotonicNs() {
   timespec t{};
   clock_gettime(CLOCK_MONOTONIC, &t);
   return static_cast<int64_t>(t.tv_sec) * 1'000'000'000 + t.tv_nsec;
 }
+
+namespace {
 
 void SleepUntil(int64_t deadline_ns) {
   const timespec d{static_cast<time_t>(deadline_ns / 1'000'000'000),
@@ -102,23 +103,21 @@ void HostProbe::Run(PerCpu* slot) {
     SleepUntil(deadline);
     const int64_t now = MonotonicNs();
     const int64_t late = std::max<int64_t>(0, now - deadline);
-    if (deadline < count_from_ns_.load(std::memory_order_relaxed)) {
-      if (late > period_ns_) deadline = now;
-      continue;
-    }
-    ++slot->wakeups;
-    slot->max_late_ns = std::max(slot->max_late_ns, late);
-    if (late >= threshold_ns_) {
-      ++slot->late_count;
-      slot->late_total_ns += late;
-      if (slot->late.size() < kMaxRecorded) slot->late.push_back({slot->cpu, deadline, late});
+    if (deadline >= count_from_ns_.load(std::memory_order_relaxed)) {
+      ++slot->wakeups;
+      slot->max_late_ns = std::max(slot->max_late_ns, late);
+      if (late >= threshold_ns_) {
+        ++slot->late_count;
+        slot->late_total_ns += late;
+        if (slot->late.size() < kMaxRecorded) slot->late.push_back({slot->cpu, deadline, late});
+      }
+      const int64_t work_start = MonotonicNs();
+      sink_.store(WorkUnit(static_cast<double>(slot->wakeups & 7)), std::memory_order_relaxed);
+      slot->work.Record(MonotonicNs() - work_start);
     }
     // After a long stall, resume on the period from now rather than wake
     // back to back for every deadline missed.
     if (late > period_ns_) deadline = now;
-    const int64_t work_start = MonotonicNs();
-    sink_.store(WorkUnit(static_cast<double>(slot->wakeups & 7)), std::memory_order_relaxed);
-    slot->work.Record(MonotonicNs() - work_start);
   }
 }
 

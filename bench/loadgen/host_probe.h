@@ -25,6 +25,10 @@
 
 namespace handlift::loadgen {
 
+// CLOCK_MONOTONIC now, in ns: the clock of the probe's deadlines (on Linux
+// also std::chrono::steady_clock's).
+int64_t MonotonicNs();
+
 // One wake-up at least the threshold late.
 struct LateWakeup {
   int cpu = 0;

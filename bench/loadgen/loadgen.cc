@@ -171,10 +171,13 @@ struct RunState {
     return sched_ns >= measure_start_ns.load(std::memory_order_relaxed) &&
            sched_ns < measure_end_ns.load(std::memory_order_relaxed);
   }
-  // The slice of a measured frame.
+  // The slice a measured instant falls in.
+  size_t SliceIndex(int64_t t_ns) const ABSL_SHARED_LOCKS_REQUIRED(mu) {
+    const int64_t i = (t_ns - measure_start_ns.load(std::memory_order_relaxed)) / slice_ns;
+    return static_cast<size_t>(std::clamp<int64_t>(i, 0, std::ssize(slices) - 1));
+  }
   Slice& SliceOf(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) {
-    const int64_t i = (sched_ns - measure_start_ns.load(std::memory_order_relaxed)) / slice_ns;
-    return slices[static_cast<size_t>(std::clamp<int64_t>(i, 0, std::ssize(slices) - 1))];
+    return slices[SliceIndex(sched_ns)];
   }
   void Error(const std::string& key) {
     absl::MutexLock lock(&mu);
@@ -901,11 +904,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     }
     // The probe's late wake-ups, into the slices their deadlines fall in.
     for (const LateWakeup& w : probed.late) {
-      const int64_t at = w.deadline_ns - run.measure_start_ns.load();
-      if (at < 0 || run.slice_ns <= 0) continue;
-      const auto k = static_cast<size_t>(at / run.slice_ns);
-      if (k >= report.intervals.size()) continue;
-      double& worst = report.intervals[k].host_late_max_ms;
+      if (!run.Measured(w.deadline_ns)) continue;
+      double& worst = report.intervals[run.SliceIndex(w.deadline_ns)].host_late_max_ms;
       worst = std::max(worst, 1e-6 * static_cast<double>(w.late_ns));
     }
     const bool any_calibration = report.sessions_calibrating > 0;

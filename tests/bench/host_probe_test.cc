@@ -5,40 +5,29 @@
 
 #include <pthread.h>
 #include <sched.h>
-#include <time.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <thread>
+#include <vector>
 
 #include "gtest/gtest.h"
 
 namespace handlift::loadgen {
 namespace {
 
-int64_t MonotonicNs() {
-  timespec t{};
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return static_cast<int64_t>(t.tv_sec) * 1'000'000'000 + t.tv_nsec;
-}
-
-int AllowedCpus() {
+// The CPUs this process may run on, found out independently of the probe.
+std::vector<int> AllowedCpus() {
   cpu_set_t set;
   CPU_ZERO(&set);
-  if (sched_getaffinity(0, sizeof set, &set) != 0) return 0;
-  return CPU_COUNT(&set);
-}
-
-int FirstAllowedCpu() {
-  cpu_set_t set;
-  CPU_ZERO(&set);
-  if (sched_getaffinity(0, sizeof set, &set) != 0) return -1;
+  std::vector<int> cpus;
+  if (sched_getaffinity(0, sizeof set, &set) != 0) return cpus;
   for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {
-    if (CPU_ISSET(cpu, &set)) return cpu;
+    if (CPU_ISSET(cpu, &set)) cpus.push_back(cpu);
   }
-  return -1;
+  return cpus;
 }
 
 // Whether this process may run SCHED_FIFO threads at all, found out on a
@@ -80,7 +69,7 @@ TEST(HostProbeTest, ThresholdZeroRecordsEveryCountedWakeup) {
   probe->CountFrom(from);
   std::this_thread::sleep_for(std::chrono::milliseconds(60));
   const HostProbeResult r = probe->Stop();
-  EXPECT_EQ(r.cpus, AllowedCpus());
+  EXPECT_EQ(r.cpus, static_cast<int>(AllowedCpus().size()));
   // ~60 a CPU at 1 ms; far fewer only if the machine is badly overloaded.
   EXPECT_GE(r.wakeups, 10 * r.cpus);
   EXPECT_LE(r.wakeups, 70 * r.cpus);
@@ -117,8 +106,9 @@ TEST(HostProbeTest, CountsNothingBeforeCountFrom) {
 }
 
 TEST(HostProbeTest, SeesACpuTakenFromIt) {
-  const int cpu = FirstAllowedCpu();
-  ASSERT_GE(cpu, 0);
+  const std::vector<int> cpus = AllowedCpus();
+  ASSERT_FALSE(cpus.empty());
+  const int cpu = cpus.front();
   START_OR_SKIP(probe, 1'000'000, 5'000'000);
   probe->CountFrom(MonotonicNs());
   std::this_thread::sleep_for(std::chrono::milliseconds(10));
