@@ -329,6 +329,22 @@ class FrameSolver {
                 s.pose, &s.flags);
     }
     AddPalmFlags(s);
+    // The thumb MCP's two sphere cuts, tested as the search tests them but
+    // from the tracked palm pose (a few dozen flops). The palm's mirror
+    // pose is not tested: that takes a second palm fit, most of what
+    // tracking saves.
+    {
+      PalmSolution palm_pose;
+      palm_pose.rotation = s.pose.hand_rotation;
+      palm_pose.wrist = s.pose.wrist;
+      double tau[2], spread[2];
+      bool ambiguous = false;
+      ThumbCandidates(palm_pose, tau, spread, &ambiguous);
+      if (ambiguous) s.flags |= kThumbMcpAmbiguous;
+    }
+    // The previous pose chose the basin, so whatever is ambiguous in this
+    // frame was resolved from it.
+    if ((s.flags & kAmbiguityMask) != 0) s.flags |= kResolvedFromPrevious;
     s.flags |= kTracked;
     *out = s;
     return true;

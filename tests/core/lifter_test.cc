@@ -1,6 +1,7 @@
 #include "handlift/core/lifter.h"
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <numbers>
 #include <random>
@@ -335,6 +336,37 @@ TEST(LifterTest, TrackingFromThePreviousPoseIsExactAndARefusedTrackSearches) {
     EXPECT_LT(far->residual_px, 1.0) << "frame " << n;
   }
   EXPECT_GT(tracked, 0);
+}
+
+TEST(LifterTest, TrackedFramesFlagTheThumbCutAsTheSearchDoes) {
+  // Tracked from the search's own pose of the same exact frame, the pose
+  // is the same, so the thumb cut's flag must be too; and an ambiguity a
+  // tracked frame reports was resolved by the pose it was tracked from.
+  int ambiguous = 0, clear = 0;
+  for (uint64_t seed : {31, 32, 33, 34}) {
+    const SynthSequence s = Sequence(
+        seed, Handedness::kRight, seed % 2 ? SynthCamera::kEgocentric : SynthCamera::kFrontal, 60);
+    const Lifter lifter = MakeLifter(s.profile);
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask);
+      auto searched = lifter.Lift(k, s.camera);
+      ASSERT_TRUE(searched.ok()) << searched.status();
+      auto tracked = lifter.Track(k, s.camera, searched->pose, searched->noise_px);
+      ASSERT_TRUE(tracked.ok()) << tracked.status();
+      ASSERT_NE(tracked->flags & kTracked, 0u) << "seed " << seed << " frame " << n;
+      EXPECT_EQ(tracked->flags & kThumbMcpAmbiguous, searched->flags & kThumbMcpAmbiguous)
+          << "seed " << seed << " frame " << n;
+      EXPECT_EQ(tracked->flags & kPalmFlipAmbiguous, 0u);
+      if ((tracked->flags & 0xffffu) != 0) {
+        EXPECT_NE(tracked->flags & kResolvedFromPrevious, 0u) << "seed " << seed << " frame " << n;
+      }
+      ++((searched->flags & kThumbMcpAmbiguous) ? ambiguous : clear);
+    }
+  }
+  // Both cases occurred, or the comparison above tested nothing.
+  EXPECT_GT(ambiguous, 0);
+  EXPECT_GT(clear, 0);
+  std::printf("thumb cut ambiguous in %d of %d frames\n", ambiguous, ambiguous + clear);
 }
 
 TEST(LifterTest, BadTrackingOptionsAreRefusedByName) {

@@ -54,8 +54,9 @@ enum LiftFlag : uint32_t {
   // The solution ran into a joint limit (the input is not compliant).
   kHitLimits = 1u << 17,
   // Tracked from the previous frame (Lifter::Track) without the full
-  // search; kPalmFlipAmbiguous and kThumbMcpAmbiguous, which only the
-  // search can tell, are then not set.
+  // search. kPalmFlipAmbiguous, which takes the search's second palm fit
+  // to tell, is then not set; the other bits are tested as the search
+  // tests them, and any of them set kResolvedFromPrevious too.
   kTracked = 1u << 18,
 };
 constexpr uint32_t FingerPlaneFlag(int f) { return kFingerPlaneContainsRayBase << f; }
