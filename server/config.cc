@@ -42,6 +42,10 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        "run the calibration threads under SCHED_IDLE: solves use only CPU no frame wants (frames' "
        "tail unaffected; on a saturated machine calibrations wait)",
        &o->calibration_idle},
+      {"calibration-idle-promote-after", Kind::kDuration,
+       "with --calibration-idle: a solve still running this long (a machine too busy to leave "
+       "it any CPU) continues at the --calibration-nice priority",
+       &o->calibration_idle_promote_after},
       {"control-workers", Kind::kInt, "threads for unary RPCs", &o->control_workers},
       {"calibration-frames", Kind::kInt, "default calibration window in frames (~2 s at 60 Hz)",
        &o->calibration_frames},

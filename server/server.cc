@@ -58,10 +58,11 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   int workers = options.workers;
   if (workers <= 0) workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   s.lift_pool_ = std::make_unique<WorkerPool>("lift", workers);
-  s.calibration_pool_ =
-      std::make_unique<WorkerPool>("calib", std::max(1, options.calibration_workers),
-                                   WorkerPriority{.nice_increment = options.calibration_nice,
-                                                  .idle_policy = options.calibration_idle});
+  s.calibration_pool_ = std::make_unique<WorkerPool>(
+      "calib", std::max(1, options.calibration_workers),
+      WorkerPriority{.nice_increment = options.calibration_nice,
+                     .idle_policy = options.calibration_idle,
+                     .idle_promote_after = options.calibration_idle_promote_after});
   s.control_pool_ = std::make_unique<WorkerPool>("control", std::max(1, options.control_workers));
   s.env_.lift_pool = s.lift_pool_.get();
   s.env_.calibration_pool = s.calibration_pool_.get();

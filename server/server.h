@@ -34,6 +34,8 @@ struct ServerOptions {
   int calibration_workers = 1;      // low-priority threads for Solve()
   int calibration_nice = 10;        // their nice increment (0..19)
   bool calibration_idle = false;    // SCHED_IDLE instead (WorkerPriority; docs/operations.md)
+  // Under calibration_idle, a solve starved this long runs at nice calibration_nice.
+  absl::Duration calibration_idle_promote_after = absl::Seconds(10);
   int control_workers = 2;          // unary RPCs (store, tables, batch lifts)
   int calibration_frames = 120;     // default window: ~2 s at 60 Hz
   int max_message_bytes = 4 << 20;  // larger requests: RESOURCE_EXHAUSTED

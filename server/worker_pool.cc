@@ -6,15 +6,27 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+
 #include "absl/strings/str_cat.h"
+#include "server/log.h"
 
 namespace handlift::server {
 
 WorkerPool::WorkerPool(std::string name, int threads, WorkerPriority priority)
     : name_(std::move(name)), priority_(priority) {
   if (threads < 1) threads = 1;
+  {
+    absl::MutexLock lock(&mu_);
+    workers_.resize(static_cast<size_t>(threads));
+  }
   threads_.reserve(threads);
   for (int i = 0; i < threads; ++i) threads_.emplace_back([this, i] { Run(i); });
+  if (priority_.idle_policy && priority_.idle_promote_after < absl::InfiniteDuration()) {
+    watchdog_ = std::thread([this] { Watch(); });
+  }
 }
 
 WorkerPool::~WorkerPool() { Shutdown(); }
@@ -36,6 +48,46 @@ void WorkerPool::Shutdown() {
     if (t.joinable()) t.join();
   }
   threads_.clear();
+  {
+    absl::MutexLock lock(&mu_);
+    watch_stop_ = true;
+  }
+  if (watchdog_.joinable()) watchdog_.join();
+}
+
+int64_t WorkerPool::promotions() const {
+  absl::MutexLock lock(&mu_);
+  return promotions_;
+}
+
+void WorkerPool::Watch() {
+  pthread_setname_np(pthread_self(), absl::StrCat(name_.substr(0, 9), "-watch").c_str());
+  const absl::Duration after = priority_.idle_promote_after;
+  // Promotes within a quarter of the wait, and wakes at most once a second.
+  const absl::Duration period = std::clamp(after / 4, absl::Milliseconds(10), absl::Seconds(1));
+  bool warned = false;
+  absl::MutexLock lock(&mu_);
+  while (!mu_.AwaitWithTimeout(absl::Condition(&watch_stop_), period)) {
+    const absl::Time now = absl::Now();
+    for (Worker& w : workers_) {
+      if (w.tid == 0 || w.promoted || now - w.task_start < after) continue;
+      // Marked even if refused, so a refusal is not retried every period.
+      w.promoted = true;
+      sched_param param{};
+      param.sched_priority = 0;
+      // Leaving SCHED_IDLE needs CAP_SYS_NICE, or an RLIMIT_NICE that
+      // allows the thread's nice value (sched(7)).
+      if (::sched_setscheduler(w.tid, SCHED_OTHER, &param) == 0) {
+        ++promotions_;
+        Log(LogLevel::kInfo, "worker_promoted",
+            {{"pool", name_}, {"task_running_s", absl::ToDoubleSeconds(now - w.task_start)}});
+      } else if (!warned) {
+        warned = true;
+        Log(LogLevel::kWarn, "worker_promotion_refused",
+            {{"pool", name_}, {"error", std::strerror(errno)}});
+      }
+    }
+  }
 }
 
 size_t WorkerPool::QueueLength() const {
@@ -59,16 +111,31 @@ void WorkerPool::Run(int index) {
     // Best effort, as the nice: a pool that cannot yield still works.
     pthread_setschedparam(pthread_self(), SCHED_IDLE, &param);
   }
+  {
+    absl::MutexLock lock(&mu_);
+    workers_[static_cast<size_t>(index)].tid = static_cast<pid_t>(::syscall(SYS_gettid));
+  }
   while (true) {
     absl::AnyInvocable<void() &&> task;
+    bool demote = false;
     {
       absl::MutexLock lock(&mu_);
+      Worker& w = workers_[static_cast<size_t>(index)];
+      w.task_start = absl::InfiniteFuture();
       auto ready = [this]()
                        ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return stopping_ || !queue_.empty(); };
       mu_.Await(absl::Condition(&ready));
       if (queue_.empty()) return;  // stopping and drained
       task = std::move(queue_.front());
       queue_.pop_front();
+      demote = w.promoted;
+      w.promoted = false;
+      w.task_start = absl::Now();
+    }
+    if (demote) {
+      sched_param param{};
+      param.sched_priority = 0;
+      pthread_setschedparam(pthread_self(), SCHED_IDLE, &param);
     }
     std::move(task)();
   }

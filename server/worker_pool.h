@@ -6,6 +6,9 @@
 #ifndef HANDLIFT_SERVER_WORKER_POOL_H_
 #define HANDLIFT_SERVER_WORKER_POOL_H_
 
+#include <sys/types.h>
+
+#include <cstdint>
 #include <deque>
 #include <string>
 #include <thread>
@@ -13,6 +16,7 @@
 
 #include "absl/functional/any_invocable.h"
 #include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
 
 namespace handlift::server {
 
@@ -26,6 +30,12 @@ struct WorkerPriority {
   // finish their slice first). Any process may lower a thread to it; where
   // refused the nice increment still applies.
   bool idle_policy = false;
+  // With idle_policy: a task still running this long (wall time) after it
+  // started is moved to the normal policy (keeping the nice increment) until
+  // it ends, so a saturated machine delays it by at most this, rather than
+  // for as long as the saturation lasts. The thread's next task starts under
+  // SCHED_IDLE again. Infinite: never.
+  absl::Duration idle_promote_after = absl::InfiniteDuration();
 };
 
 class WorkerPool {
@@ -49,16 +59,32 @@ class WorkerPool {
   // Tasks queued and not yet started.
   size_t QueueLength() const;
   int threads() const { return static_cast<int>(threads_.size()); }
+  // Tasks moved off SCHED_IDLE by WorkerPriority::idle_promote_after so far.
+  int64_t promotions() const;
 
  private:
+  // What the watchdog needs to know of each thread.
+  struct Worker {
+    pid_t tid = 0;                                   // 0 until the thread has started
+    absl::Time task_start = absl::InfiniteFuture();  // while running a task
+    bool promoted = false;                           // off SCHED_IDLE for this task
+  };
+
   void Run(int index);
+  // Promotes the tasks that have run longer than idle_promote_after, until
+  // Shutdown().
+  void Watch();
 
   const std::string name_;
   const WorkerPriority priority_;
   mutable absl::Mutex mu_;
   std::deque<absl::AnyInvocable<void() &&>> queue_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<Worker> workers_ ABSL_GUARDED_BY(mu_);
+  int64_t promotions_ ABSL_GUARDED_BY(mu_) = 0;
+  bool watch_stop_ ABSL_GUARDED_BY(mu_) = false;  // set once the threads are joined
   std::vector<std::thread> threads_;
+  std::thread watchdog_;
 };
 
 }  // namespace handlift::server

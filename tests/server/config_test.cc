@@ -49,6 +49,11 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(Parse({"--calibration-nice=0"})->options.calibration_nice, 0);
   EXPECT_FALSE(d->options.calibration_idle);
   EXPECT_TRUE(Parse({"--calibration-idle"})->options.calibration_idle);
+  EXPECT_EQ(d->options.calibration_idle_promote_after, absl::Seconds(10));
+  EXPECT_EQ(Parse({"--calibration-idle-promote-after=2s"})->options.calibration_idle_promote_after,
+            absl::Seconds(2));
+  EXPECT_EQ(Parse({"--calibration-idle-promote-after=inf"})->options.calibration_idle_promote_after,
+            absl::InfiniteDuration());
   EXPECT_TRUE(Parse({}, {{"HANDLIFT_MUTEX_DEADLOCK_DETECTION", "1"}})->mutex_deadlock_detection);
   EXPECT_THAT(UsageText(), HasSubstr("HANDLIFT_METRICS_LISTEN"));
 }

@@ -9,9 +9,11 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <thread>
 #include <vector>
 
 #include "absl/synchronization/notification.h"
+#include "absl/time/clock.h"
 #include "gtest/gtest.h"
 
 namespace handlift::server {
@@ -69,6 +71,85 @@ TEST(WorkerPoolTest, IdlePolicyRunsTheThreadsUnderSchedIdle) {
   const ThreadPolicy p = PolicyOnPool(&pool);
   EXPECT_EQ(p.policy, SCHED_IDLE);
   EXPECT_EQ(p.nice, std::min(19, OwnNice() + 10));
+}
+
+// Whether this process may move a thread from SCHED_IDLE back to the
+// normal policy (root, CAP_SYS_NICE or a permissive RLIMIT_NICE).
+bool CanLeaveSchedIdle() {
+  bool can = false;
+  std::thread probe([&can] {
+    sched_param param{};
+    if (pthread_setschedparam(pthread_self(), SCHED_IDLE, &param) != 0) return;
+    can = pthread_setschedparam(pthread_self(), SCHED_OTHER, &param) == 0;
+  });
+  probe.join();
+  return can;
+}
+
+// From the kernel: glibc's pthread_getschedparam answers from a copy it
+// keeps of what the thread last set itself, which the watchdog bypasses.
+int OwnPolicy() { return ::sched_getscheduler(0); }
+
+TEST(WorkerPoolTest, AnIdleTaskRunningTooLongIsPromotedAndTheNextStartsIdleAgain) {
+  if (!CanLeaveSchedIdle()) GTEST_SKIP() << "this process may not leave SCHED_IDLE (not root)";
+  const absl::Duration after = absl::Milliseconds(200);
+  WorkerPool pool(
+      "promote", 1,
+      WorkerPriority{.nice_increment = 10, .idle_policy = true, .idle_promote_after = after});
+  int start_policy = -1, end_policy = -1, end_nice = 0;
+  absl::Duration promoted_at = absl::InfiniteDuration();
+  absl::Notification first;
+  ASSERT_TRUE(pool.Post([&] {
+    const absl::Time t0 = absl::Now();
+    start_policy = OwnPolicy();
+    // Waits (asleep: the promotion needs no CPU starvation to be seen) for
+    // the watchdog to move this thread.
+    while (absl::Now() - t0 < absl::Seconds(5)) {
+      if (OwnPolicy() == SCHED_OTHER) {
+        promoted_at = absl::Now() - t0;
+        break;
+      }
+      absl::SleepFor(absl::Milliseconds(2));
+    }
+    end_policy = OwnPolicy();
+    end_nice = ::getpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)));
+    first.Notify();
+  }));
+  first.WaitForNotification();
+  EXPECT_EQ(start_policy, SCHED_IDLE);
+  EXPECT_EQ(end_policy, SCHED_OTHER);
+  EXPECT_GE(promoted_at, after - absl::Milliseconds(5));
+  EXPECT_LE(promoted_at, after + absl::Seconds(2));
+  EXPECT_EQ(end_nice, std::min(19, OwnNice() + 10)) << "the promotion keeps the nice increment";
+  EXPECT_EQ(pool.promotions(), 1);
+  // The next task starts under SCHED_IDLE again, and a short one is left
+  // there.
+  int next_start = -1, next_end = -1;
+  absl::Notification second;
+  ASSERT_TRUE(pool.Post([&] {
+    next_start = OwnPolicy();
+    absl::SleepFor(after / 4);
+    next_end = OwnPolicy();
+    second.Notify();
+  }));
+  second.WaitForNotification();
+  EXPECT_EQ(next_start, SCHED_IDLE);
+  EXPECT_EQ(next_end, SCHED_IDLE);
+  EXPECT_EQ(pool.promotions(), 1);
+}
+
+TEST(WorkerPoolTest, WithoutAPromotionWaitIdleTasksStayIdle) {
+  WorkerPool pool("stay", 1, WorkerPriority{.idle_policy = true});
+  int end_policy = -1;
+  absl::Notification done;
+  ASSERT_TRUE(pool.Post([&] {
+    absl::SleepFor(absl::Milliseconds(300));
+    end_policy = OwnPolicy();
+    done.Notify();
+  }));
+  done.WaitForNotification();
+  EXPECT_EQ(end_policy, SCHED_IDLE);
+  EXPECT_EQ(pool.promotions(), 0);
 }
 
 }  // namespace
