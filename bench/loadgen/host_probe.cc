@@ -103,7 +103,8 @@ void HostProbe::Run(PerCpu* slot) {
     SleepUntil(deadline);
     const int64_t now = MonotonicNs();
     const int64_t late = std::max<int64_t>(0, now - deadline);
-    if (deadline >= count_from_ns_.load(std::memory_order_relaxed)) {
+    if (deadline >= count_from_ns_.load(std::memory_order_relaxed) &&
+        deadline < count_until_ns_.load(std::memory_order_relaxed)) {
       ++slot->wakeups;
       slot->max_late_ns = std::max(slot->max_late_ns, late);
       if (late >= threshold_ns_) {

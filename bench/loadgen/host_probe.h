@@ -49,9 +49,9 @@ struct HostProbeResult {
   Histogram work;
 };
 
-// Runs from Start to Stop, counting from CountFrom: started before a load
-// test's measured window (starting threads takes a while), counting from the
-// window's start.
+// Runs from Start to Stop, counting from CountFrom until CountUntil: started
+// before a load test's measured window (starting threads takes a while),
+// counting over the window.
 class HostProbe {
  public:
   static constexpr size_t kMaxRecorded = 100000;  // per CPU
@@ -71,6 +71,10 @@ class HostProbe {
   // Wake-ups due before monotonic_ns are not counted (none are until this
   // is called). Thread-safe, cheap: an atomic store.
   void CountFrom(int64_t monotonic_ns) { count_from_ns_.store(monotonic_ns); }
+  // Nor are those due at or after monotonic_ns: the window's end, so the
+  // counts stop with it, not at Stop(), which comes after the window's other
+  // samples. Thread-safe, cheap.
+  void CountUntil(int64_t monotonic_ns) { count_until_ns_.store(monotonic_ns); }
 
   // Stops and joins the threads; what they counted. Call once.
   HostProbeResult Stop();
@@ -94,6 +98,7 @@ class HostProbe {
   const int64_t period_ns_, threshold_ns_;
   std::atomic<bool> stop_{false};
   std::atomic<int64_t> count_from_ns_{INT64_MAX};
+  std::atomic<int64_t> count_until_ns_{INT64_MAX};
   std::atomic<double> sink_{0};  // keeps the work units' results alive
   std::atomic<int> ready_{0}, failed_{0};
   std::vector<std::unique_ptr<PerCpu>> slots_;

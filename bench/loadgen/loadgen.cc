@@ -792,6 +792,7 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     }
   }
   const int64_t window_end_ns = NowNs();
+  if (host_probe) host_probe->CountUntil(window_end_ns);
   run.stop_sending.store(true);
   if (o.server_pid > 0) server_end = SampleProcess(o.server_pid);
   machine_end = SampleMachine();

@@ -105,6 +105,26 @@ TEST(HostProbeTest, CountsNothingBeforeCountFrom) {
   EXPECT_EQ(r.work.count(), 0);
 }
 
+TEST(HostProbeTest, CountsNothingDueFromCountUntilOn) {
+  START_OR_SKIP(probe, 1'000'000, 0);
+  const int64_t from = MonotonicNs();
+  probe->CountFrom(from);
+  std::this_thread::sleep_for(std::chrono::milliseconds(30));
+  const int64_t until = MonotonicNs();
+  probe->CountUntil(until);
+  // Running on past the end, as the load generator does while it samples.
+  std::this_thread::sleep_for(std::chrono::milliseconds(60));
+  const HostProbeResult r = probe->Stop();
+  // ~30 a CPU; 90 would mean the end was ignored.
+  EXPECT_GE(r.wakeups, 5 * r.cpus);
+  EXPECT_LE(r.wakeups, 35 * r.cpus);
+  ASSERT_EQ(static_cast<int64_t>(r.late.size()), r.wakeups);
+  for (const LateWakeup& w : r.late) {
+    EXPECT_GE(w.deadline_ns, from);
+    EXPECT_LT(w.deadline_ns, until);
+  }
+}
+
 TEST(HostProbeTest, SeesACpuTakenFromIt) {
   const std::vector<int> cpus = AllowedCpus();
   ASSERT_FALSE(cpus.empty());
