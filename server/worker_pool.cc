@@ -8,7 +8,7 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <cstring>
+#include <string>
 
 #include "absl/strings/str_cat.h"
 #include "server/log.h"
@@ -83,8 +83,11 @@ void WorkerPool::Watch() {
             {{"pool", name_}, {"task_running_s", absl::ToDoubleSeconds(now - w.task_start)}});
       } else if (!warned) {
         warned = true;
+        const int error = errno;
         Log(LogLevel::kWarn, "worker_promotion_refused",
-            {{"pool", name_}, {"error", std::strerror(errno)}});
+            {{"pool", name_},
+             {"error", error == EPERM ? std::string("not permitted (needs CAP_SYS_NICE)")
+                                      : absl::StrCat("errno ", error)}});
       }
     }
   }

@@ -330,7 +330,7 @@ class FrameSolver {
     }
     AddPalmFlags(s);
     // The thumb MCP's two sphere cuts, tested as the search tests them but
-    // from the tracked palm pose (a few dozen flops). The palm's mirror
+    // from the tracked palm pose (~1 % of a tracked lift). The palm's mirror
     // pose is not tested: that takes a second palm fit, most of what
     // tracking saves.
     {
