@@ -81,6 +81,13 @@ Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
                        .Name("handlift_calibrations_total")
                        .Help("Calibrations finished, by result")
                        .Register(r);
+  calibration_promotions_ =
+      &BuildCounter()
+           .Name("handlift_calibration_promotions_total")
+           .Help(
+               "Solves still running after --calibration-idle-promote-after, moved off SCHED_IDLE")
+           .Register(r)
+           .Add({});
   calibration_seconds_ = &BuildHistogram()
                               .Name("handlift_calibration_seconds")
                               .Help("Calibrator Solve() wall time")
@@ -145,6 +152,7 @@ void Metrics::Calibration(bool ok, double seconds) {
   calibrations_->Add({{"result", ok ? "ok" : "failed"}}).Increment();
   calibration_seconds_->Observe(seconds);
 }
+void Metrics::CalibrationPromoted() { calibration_promotions_->Increment(); }
 void Metrics::StoreError(absl::string_view op) {
   store_errors_->Add({{"op", std::string(op)}}).Increment();
 }

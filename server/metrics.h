@@ -10,6 +10,7 @@
 //   frame_seconds (histogram: server receive -> reply queued),
 //   rpc_errors_total{method,code}, calibrations_total{result},
 //   calibration_seconds (histogram: Solve() wall time),
+//   calibration_promotions_total (solves moved off SCHED_IDLE),
 //   profile_store_errors_total{op}.
 #ifndef HANDLIFT_SERVER_METRICS_H_
 #define HANDLIFT_SERVER_METRICS_H_
@@ -58,6 +59,8 @@ class Metrics {
   void FramesDropped(int n);
   void RpcError(absl::string_view method, absl::StatusCode code);
   void Calibration(bool ok, double seconds);
+  // A solve starved under --calibration-idle was moved to the normal policy.
+  void CalibrationPromoted();
   void StoreError(absl::string_view op);
 
  private:
@@ -76,6 +79,7 @@ class Metrics {
   prometheus::Family<prometheus::Counter>* rpc_errors_;
   prometheus::Family<prometheus::Counter>* calibrations_;
   prometheus::Histogram* calibration_seconds_;
+  prometheus::Counter* calibration_promotions_;
   prometheus::Family<prometheus::Counter>* store_errors_;
 };
 

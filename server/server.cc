@@ -62,7 +62,8 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
       "calib", std::max(1, options.calibration_workers),
       WorkerPriority{.nice_increment = options.calibration_nice,
                      .idle_policy = options.calibration_idle,
-                     .idle_promote_after = options.calibration_idle_promote_after});
+                     .idle_promote_after = options.calibration_idle_promote_after},
+      [metrics = s.metrics_.get()] { metrics->CalibrationPromoted(); });
   s.control_pool_ = std::make_unique<WorkerPool>("control", std::max(1, options.control_workers));
   s.env_.lift_pool = s.lift_pool_.get();
   s.env_.calibration_pool = s.calibration_pool_.get();

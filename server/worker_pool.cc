@@ -15,8 +15,9 @@
 
 namespace handlift::server {
 
-WorkerPool::WorkerPool(std::string name, int threads, WorkerPriority priority)
-    : name_(std::move(name)), priority_(priority) {
+WorkerPool::WorkerPool(std::string name, int threads, WorkerPriority priority,
+                       std::function<void()> on_promotion)
+    : name_(std::move(name)), priority_(priority), on_promotion_(std::move(on_promotion)) {
   if (threads < 1) threads = 1;
   {
     absl::MutexLock lock(&mu_);
@@ -69,6 +70,7 @@ void WorkerPool::Watch() {
   absl::MutexLock lock(&mu_);
   while (!mu_.AwaitWithTimeout(absl::Condition(&watch_stop_), period)) {
     const absl::Time now = absl::Now();
+    int promoted = 0;
     for (Worker& w : workers_) {
       if (w.tid == 0 || w.promoted || now - w.task_start < after) continue;
       // Marked even if refused, so a refusal is not retried every period.
@@ -79,6 +81,7 @@ void WorkerPool::Watch() {
       // allows the thread's nice value (sched(7)).
       if (::sched_setscheduler(w.tid, SCHED_OTHER, &param) == 0) {
         ++promotions_;
+        ++promoted;
         Log(LogLevel::kInfo, "worker_promoted",
             {{"pool", name_}, {"task_running_s", absl::ToDoubleSeconds(now - w.task_start)}});
       } else if (!warned) {
@@ -89,6 +92,11 @@ void WorkerPool::Watch() {
              {"error", error == EPERM ? std::string("not permitted (needs CAP_SYS_NICE)")
                                       : absl::StrCat("errno ", error)}});
       }
+    }
+    if (promoted > 0 && on_promotion_) {
+      mu_.Unlock();
+      for (int i = 0; i < promoted; ++i) on_promotion_();
+      mu_.Lock();
     }
   }
 }

@@ -10,6 +10,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -40,8 +41,10 @@ struct WorkerPriority {
 
 class WorkerPool {
  public:
-  // `threads` >= 1.
-  WorkerPool(std::string name, int threads, WorkerPriority priority = {});
+  // `threads` >= 1. `on_promotion`, if set, is called (from the pool's
+  // watchdog thread, no lock held) for each task idle_promote_after moved.
+  WorkerPool(std::string name, int threads, WorkerPriority priority = {},
+             std::function<void()> on_promotion = nullptr);
   // Shutdown().
   ~WorkerPool();
   WorkerPool(const WorkerPool&) = delete;
@@ -77,6 +80,7 @@ class WorkerPool {
 
   const std::string name_;
   const WorkerPriority priority_;
+  const std::function<void()> on_promotion_;
   mutable absl::Mutex mu_;
   std::deque<absl::AnyInvocable<void() &&>> queue_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;

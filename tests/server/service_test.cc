@@ -664,6 +664,7 @@ TEST_F(ServiceTest, MetricsHealthAndEcho) {
   EXPECT_THAT(metrics, HasSubstr("handlift_sessions_active 1"));
   EXPECT_THAT(metrics, HasSubstr("handlift_lift_seconds_bucket"));
   EXPECT_THAT(metrics, HasSubstr("handlift_streams_active 1"));
+  EXPECT_THAT(metrics, HasSubstr("handlift_calibration_promotions_total 0"));
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <thread>
 #include <vector>
 
@@ -93,9 +94,11 @@ int OwnPolicy() { return ::sched_getscheduler(0); }
 TEST(WorkerPoolTest, AnIdleTaskRunningTooLongIsPromotedAndTheNextStartsIdleAgain) {
   if (!CanLeaveSchedIdle()) GTEST_SKIP() << "this process may not leave SCHED_IDLE (not root)";
   const absl::Duration after = absl::Milliseconds(200);
+  std::atomic<int> reported{0};
   WorkerPool pool(
       "promote", 1,
-      WorkerPriority{.nice_increment = 10, .idle_policy = true, .idle_promote_after = after});
+      WorkerPriority{.nice_increment = 10, .idle_policy = true, .idle_promote_after = after},
+      [&reported] { reported.fetch_add(1); });
   int start_policy = -1, end_policy = -1, end_nice = 0;
   absl::Duration promoted_at = absl::InfiniteDuration();
   absl::Notification first;
@@ -122,6 +125,10 @@ TEST(WorkerPoolTest, AnIdleTaskRunningTooLongIsPromotedAndTheNextStartsIdleAgain
   EXPECT_LE(promoted_at, after + absl::Seconds(2));
   EXPECT_EQ(end_nice, std::min(19, OwnNice() + 10)) << "the promotion keeps the nice increment";
   EXPECT_EQ(pool.promotions(), 1);
+  // The watchdog reports it after releasing its lock, so it may come a
+  // moment after the task saw it.
+  for (int i = 0; i < 500 && reported.load() == 0; ++i) absl::SleepFor(absl::Milliseconds(2));
+  EXPECT_EQ(reported.load(), 1);
   // The next task starts under SCHED_IDLE again, and a short one is left
   // there.
   int next_start = -1, next_end = -1;
@@ -136,6 +143,7 @@ TEST(WorkerPoolTest, AnIdleTaskRunningTooLongIsPromotedAndTheNextStartsIdleAgain
   EXPECT_EQ(next_start, SCHED_IDLE);
   EXPECT_EQ(next_end, SCHED_IDLE);
   EXPECT_EQ(pool.promotions(), 1);
+  EXPECT_EQ(reported.load(), 1);
 }
 
 TEST(WorkerPoolTest, WithoutAPromotionWaitIdleTasksStayIdle) {
