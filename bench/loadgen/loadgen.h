@@ -127,8 +127,8 @@ struct ServerUsage {
 // from one shared with other work.
 struct MachineUsage {
   bool sampled = false;
-  double cpus = 0;         // CPUs the kernel accounts (total time / window)
-  double busy_cores = 0;   // all CPU time but idle and iowait, / window
+  double cpus = 0;         // CPUs /proc/stat lists
+  double busy_cores = 0;   // cpus minus idle and iowait time / window (MachineSample)
   double other_cores = 0;  // busy_cores minus the server's (if sampled) and the generator's
   double steal_cores = 0;  // time the hypervisor ran something else
   // The kernel's DAMON threads (kdamond.N), -1 if none runs. Their periodic

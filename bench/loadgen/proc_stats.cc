@@ -3,7 +3,10 @@
 #include <dirent.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cstdlib>
+#include <ctime>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -77,22 +80,39 @@ double LoadAverage1() {
 MachineSample SampleMachine() {
   MachineSample s;
   std::ifstream f("/proc/stat");
-  std::string cpu;
+  std::string line;
   // user nice system idle iowait irq softirq steal (guest time is already
   // in user and nice).
   long long v[8] = {};
-  if (!(f >> cpu) || cpu != "cpu") return s;
-  for (long long& x : v) {
-    if (!(f >> x)) return s;
+  bool have_total = false;
+  while (std::getline(f, line)) {
+    if (line.rfind("cpu", 0) != 0) break;  // the cpu lines come first
+    if (line.size() > 3 && std::isdigit(static_cast<unsigned char>(line[3]))) {
+      ++s.cpus;
+    } else {
+      std::istringstream fields(line.substr(3));
+      have_total = true;
+      for (long long& x : v) {
+        if (!(fields >> x)) have_total = false;
+      }
+    }
   }
+  if (!have_total || s.cpus == 0) return s;
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  s.monotonic_ns = static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
   const double tick_s = TickSeconds();
-  long long total = 0;
-  for (long long x : v) total += x;
-  s.total_s = static_cast<double>(total) * tick_s;
-  s.busy_s = static_cast<double>(total - v[3] - v[4]) * tick_s;
+  s.idle_s = static_cast<double>(v[3] + v[4]) * tick_s;
   s.steal_s = static_cast<double>(v[7]) * tick_s;
   s.ok = true;
   return s;
+}
+
+double BusyCores(const MachineSample& start, const MachineSample& end) {
+  if (!start.ok || !end.ok || end.monotonic_ns <= start.monotonic_ns) return 0;
+  const double span_s = 1e-9 * static_cast<double>(end.monotonic_ns - start.monotonic_ns);
+  const double cpus = end.cpus;
+  return std::clamp(cpus - (end.idle_s - start.idle_s) / span_s, 0.0, cpus);
 }
 
 std::vector<int> FindKdamondThreads() {

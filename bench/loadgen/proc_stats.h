@@ -3,6 +3,7 @@
 #ifndef HANDLIFT_BENCH_LOADGEN_PROC_STATS_H_
 #define HANDLIFT_BENCH_LOADGEN_PROC_STATS_H_
 
+#include <cstdint>
 #include <vector>
 
 namespace handlift::loadgen {
@@ -23,14 +24,22 @@ double AnonHugePagesMb(int pid);
 // The 1-minute load average of /proc/loadavg (-1 if unreadable).
 double LoadAverage1();
 
-// The whole machine's CPU time since boot, from the "cpu" line of
-// /proc/stat, seconds summed over all CPUs: busy (everything but idle and
-// iowait), of which steal, and the total.
+// The whole machine's CPU time since boot, from /proc/stat: idle (with
+// iowait) and steal, seconds summed over all CPUs, the CPUs it lists, and
+// when it was read (CLOCK_MONOTONIC). Busy time over a span is taken as
+// cpus x span - idle: the kernel measures idle time on entry and exit (NOHZ
+// idle accounting) but samples the busy fields at each tick, which misses
+// work done between ticks (a 0.3 ms-in-1-ms duty cycle for 5 s: 11 % short).
 struct MachineSample {
   bool ok = false;
-  double busy_s = 0, steal_s = 0, total_s = 0;
+  double idle_s = 0, steal_s = 0;
+  int cpus = 0;
+  int64_t monotonic_ns = 0;
 };
 MachineSample SampleMachine();
+// The CPUs busy on average between two samples (0..cpus); 0 unless both are ok
+// and in order.
+double BusyCores(const MachineSample& start, const MachineSample& end);
 
 // The pids of the kernel's DAMON threads (comm "kdamond.N"), found once by
 // scanning /proc; empty if DAMON does not run. Their CPU comes from

@@ -2,6 +2,7 @@
 // counts, and that it sees a CPU taken from it. The CPU is taken by a
 // higher-priority real-time thread here, standing in for a hypervisor.
 #include "loadgen/host_probe.h"
+#include "loadgen/proc_stats.h"
 
 #include <pthread.h>
 #include <sched.h>
@@ -174,6 +175,43 @@ TEST(HostProbeTest, SeesACpuTakenFromIt) {
   EXPECT_TRUE(seen) << r.late.size() << " late wake-ups, none on cpu " << cpu << " during the hold";
   EXPECT_GE(r.max_late_ns, kHoldNs - 2'000'000);
   EXPECT_GE(r.late_count, 1);
+}
+
+double ProcessCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// The load report's busy cores (proc_stats.h): a timer-paced load, as the
+// generator's is, does its work between the kernel's ticks, which the busy
+// fields of /proc/stat sample (they came out 11 % short for this pattern).
+TEST(MachineSampleTest, BusyCoresCountWorkDoneBetweenTicks) {
+  const MachineSample start = SampleMachine();
+  ASSERT_TRUE(start.ok);
+  EXPECT_EQ(start.cpus, static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN)));
+  const double self_start = ProcessCpuSeconds();
+  // 0.3 ms of work at the start of every millisecond, for 1 s.
+  int64_t next = MonotonicNs();
+  for (int i = 0; i < 1000; ++i) {
+    next += 1'000'000;
+    const int64_t work_end = MonotonicNs() + 300'000;
+    while (MonotonicNs() < work_end) {
+    }
+    const timespec at{static_cast<time_t>(next / 1'000'000'000),
+                      static_cast<long>(next % 1'000'000'000)};
+    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &at, nullptr);
+  }
+  const MachineSample end = SampleMachine();
+  const double self = ProcessCpuSeconds() - self_start;
+  const double span_s = 1e-9 * static_cast<double>(end.monotonic_ns - start.monotonic_ns);
+  const double busy = BusyCores(start, end);
+  // At least this process's own work (other processes only add to it),
+  // at most every CPU.
+  EXPECT_GE(busy * span_s, 0.97 * self)
+      << "busy " << busy << " cores over " << span_s << " s, this process alone " << self << " s";
+  EXPECT_LE(busy, start.cpus);
+  EXPECT_EQ(BusyCores(end, start), 0) << "samples out of order";
 }
 
 }  // namespace
