@@ -28,8 +28,9 @@ double LoadAverage1();
 // iowait) and steal, seconds summed over all CPUs, the CPUs it lists, and
 // when it was read (CLOCK_MONOTONIC). Busy time over a span is taken as
 // cpus x span - idle: the kernel measures idle time on entry and exit (NOHZ
-// idle accounting) but samples the busy fields at each tick, which misses
-// work done between ticks (a 0.3 ms-in-1-ms duty cycle for 5 s: 11 % short).
+// idle accounting) but samples the busy fields at each tick, and a
+// timer-paced load aliases with the tick (0.3 ms of work in every 1 ms for
+// 1 s, 0.31 s of CPU, read as 0.000, 1.000 and 0.030 s busy in three tries).
 struct MachineSample {
   bool ok = false;
   double idle_s = 0, steal_s = 0;
