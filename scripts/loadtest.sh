@@ -169,6 +169,9 @@ def host(x):
             f"{h['late_total_ms']:.1f} ms in all, the worst {h['max_late_ms']:.1f} ms, "
             f"work unit p50 {h['work_us_p50']:.2f} us")
 print(f"{'':6s} host probe: service {host(r)}; echo {host(e)}")
+# The loadgen's reasons to doubt this ratio (ComparabilityCautions).
+for c in b.get("cautions", []):
+    print(f"{'':6s} caution: {c}")
 EOF
   else
     grep -h "vs echo" "$out/$name-service.txt" || true

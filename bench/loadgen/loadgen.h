@@ -226,6 +226,13 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline = nullptr
 std::string FramesCsv(const LoadReport& r);
 // Reads back the parts of a JSON report that comparisons need.
 absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source);
+// Why a service / baseline ratio may say more about the machine than about
+// the server: a host pause of 20 ms or more in either window (the probe's
+// worst late wake-up; a quiet window's is a few ms), the host running the
+// CPUs 10 % or more slower in one window (the probe's work unit p50; the
+// service's own load makes ~5 %), or 0.1 cores or more of other processes in
+// either. Empty when none applies or nothing was measured.
+std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadReport& baseline);
 
 }  // namespace handlift::loadgen
 

@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "loadgen/loadgen.h"
 
 namespace handlift::loadgen {
@@ -61,6 +62,10 @@ Ratios Compare(const LoadReport& r, const LoadReport& b) {
           Ratio(r.rtt.p90_ms, b.rtt.p90_ms),     Ratio(r.rtt.p99_ms, b.rtt.p99_ms),
           Ratio(r.rtt.p999_ms, b.rtt.p999_ms),
           Ratio(r.rtt_scheduled.p99_ms, b.rtt_scheduled.p99_ms)};
+}
+
+std::string LabelOf(const LoadReport& r, const char* fallback) {
+  return r.options.label.empty() ? std::string(fallback) : r.options.label;
 }
 
 std::string LatencyLine(const char* name, const LatencySummary& s) {
@@ -255,8 +260,43 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
         q.p50, q.p90, q.p99, q.p999);
     if (o.mode == Mode::kOpenLoop) absl::StrAppendFormat(&s, "; from-schedule p99 %.2fx", q.sched_p99);
     s += "\n";
+    const std::vector<std::string> cautions = ComparabilityCautions(r, *baseline);
+    if (!cautions.empty()) {
+      absl::StrAppend(
+          &s, "  caution, the two windows were not alike (the ratios say less about the server): ",
+          absl::StrJoin(cautions, "; "), "\n");
+    }
   }
   return s;
+}
+
+std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadReport& baseline) {
+  constexpr double kHostPauseMs = 20;
+  constexpr double kWorkUnitRatio = 1.10;
+  constexpr double kOtherCores = 0.1;
+  std::vector<std::string> out;
+  const LoadReport* both[2] = {&r, &baseline};
+  for (const LoadReport* x : both) {
+    const std::string label = LabelOf(*x, x == &r ? "this run" : "baseline");
+    if (x->host_probe.ran && x->host_probe.max_late_ms >= kHostPauseMs) {
+      out.push_back(absl::StrFormat("the %s window had a host pause of %.1f ms", label,
+                                    x->host_probe.max_late_ms));
+    }
+    if (x->machine.sampled && x->machine.other_cores >= kOtherCores) {
+      out.push_back(absl::StrFormat("the %s window had %.2f cores of other processes", label,
+                                    x->machine.other_cores));
+    }
+  }
+  const HostProbeSummary& a = r.host_probe;
+  const HostProbeSummary& b = baseline.host_probe;
+  if (a.ran && b.ran && a.work_us_p50 > 0 && b.work_us_p50 > 0 &&
+      std::max(a.work_us_p50 / b.work_us_p50, b.work_us_p50 / a.work_us_p50) >= kWorkUnitRatio) {
+    out.push_back(absl::StrFormat(
+        "the host ran the CPUs at different speeds (the probe's work unit p50 %.2f us for %s, "
+        "%.2f us for %s)",
+        a.work_us_p50, LabelOf(r, "this run"), b.work_us_p50, LabelOf(baseline, "baseline")));
+  }
+  return out;
 }
 
 std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
@@ -355,7 +395,8 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                         {"rtt_p90_ratio", q.p90},
                         {"rtt_p99_ratio", q.p99},
                         {"rtt_p99_9_ratio", q.p999},
-                        {"rtt_from_schedule_p99_ratio", q.sched_p99}};
+                        {"rtt_from_schedule_p99_ratio", q.sched_p99},
+                        {"cautions", ComparabilityCautions(r, *baseline)}};
   }
   return j.dump(2) + "\n";
 }
@@ -375,6 +416,18 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
     r.total_errors = j.value("total_errors", int64_t{0});
     r.rtt = LatencyFromJson(j.at("latency_ms").at("rtt"));
     r.rtt_scheduled = LatencyFromJson(j.at("latency_ms").at("rtt_from_schedule"));
+    // What ComparabilityCautions reads; reports from before these fields
+    // existed have none, and get no cautions.
+    if (const auto h = j.find("host_probe"); h != j.end() && h->is_object()) {
+      r.host_probe.ran = h->value("ran", false);
+      r.host_probe.max_late_ms = h->value("max_late_ms", 0.0);
+      r.host_probe.late_total_ms = h->value("late_total_ms", 0.0);
+      r.host_probe.work_us_p50 = h->value("work_us_p50", 0.0);
+    }
+    if (const auto m = j.find("machine"); m != j.end() && m->is_object()) {
+      r.machine.sampled = m->value("sampled", false);
+      r.machine.other_cores = m->value("other_cores", 0.0);
+    }
     return r;
   } catch (const json::exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(source, ": not a loadgen report: ", e.what()));

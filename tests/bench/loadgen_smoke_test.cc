@@ -20,6 +20,7 @@
 
 #include <gtest/gtest.h>
 
+#include "absl/strings/str_join.h"
 #include "loadgen/histogram.h"
 #include "loadgen/loadgen.h"
 
@@ -263,6 +264,47 @@ TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
   o.pollers = 0;
   EXPECT_NE(RunLoad(o).status().message().find("--pollers"), std::string::npos);
   EXPECT_FALSE(ParseReportJson("{", "x.json").ok());
+}
+
+// A report with the fields ComparabilityCautions reads, from a quiet window.
+LoadReport QuietWindow(const std::string& label) {
+  LoadReport r;
+  r.options.label = label;
+  r.host_probe.ran = true;
+  r.host_probe.max_late_ms = 2.5;
+  r.host_probe.work_us_p50 = 0.55;
+  r.machine.sampled = true;
+  r.machine.other_cores = 0.02;
+  return r;
+}
+
+TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
+  const LoadReport service = QuietWindow("service");
+  LoadReport echo = QuietWindow("echo");
+  EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
+  // The service's own load slows the probe's work unit a few per cent.
+  echo.host_probe.work_us_p50 = 0.53;
+  EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
+  // Run DG's echo window (docs/performance.md, session 15).
+  echo.host_probe.max_late_ms = 59.7;
+  echo.host_probe.work_us_p50 = 0.64;
+  echo.machine.other_cores = 0.12;
+  const std::vector<std::string> c = ComparabilityCautions(service, echo);
+  ASSERT_EQ(c.size(), 3u) << absl::StrJoin(c, "; ");
+  EXPECT_NE(c[0].find("echo window had a host pause of 59.7 ms"), std::string::npos) << c[0];
+  EXPECT_NE(c[1].find("0.12 cores of other processes"), std::string::npos) << c[1];
+  EXPECT_NE(c[2].find("work unit p50 0.55 us for service, 0.64 us for echo"), std::string::npos)
+      << c[2];
+  // Nothing measured (no probe, no /proc): nothing to say.
+  EXPECT_TRUE(ComparabilityCautions(LoadReport(), LoadReport()).empty());
+  // The summary and the JSON carry them, and the JSON reads back what they
+  // need.
+  EXPECT_NE(HumanSummary(service, &echo).find("caution, the two windows were not alike"),
+            std::string::npos);
+  auto back = ParseReportJson(ReportJson(echo), "echo.json");
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(ComparabilityCautions(service, *back).size(), 3u);
+  EXPECT_NE(ReportJson(service, &echo).find("\"cautions\""), std::string::npos);
 }
 
 TEST(HistogramTest, QuantilesAreWithinOneBucket) {
