@@ -285,7 +285,8 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   // The service's own load slows the probe's work unit a few per cent.
   echo.host_probe.work_us_p50 = 0.53;
   EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
-  // Run DG's echo window (docs/performance.md, session 15).
+  // Run DG's echo window's host pause and work unit (docs/performance.md,
+  // session 15), and more other processes than it had.
   echo.host_probe.max_late_ms = 59.7;
   echo.host_probe.work_us_p50 = 0.64;
   echo.machine.other_cores = 0.12;
