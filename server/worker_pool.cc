@@ -110,9 +110,9 @@ void WorkerPool::Run(int index) {
   // Thread names show up in top -H, perf and gdb (15 chars max).
   std::string tname = absl::StrCat(name_.substr(0, 11), "-", index);
   pthread_setname_np(pthread_self(), tname.substr(0, 15).c_str());
+  const pid_t tid = static_cast<pid_t>(::syscall(SYS_gettid));
   if (priority_.nice_increment > 0) {
     // On Linux, nice is per thread when addressed by tid.
-    const pid_t tid = static_cast<pid_t>(::syscall(SYS_gettid));
     const int current = ::getpriority(PRIO_PROCESS, static_cast<id_t>(tid));
     ::setpriority(PRIO_PROCESS, static_cast<id_t>(tid), current + priority_.nice_increment);
   }
@@ -124,7 +124,7 @@ void WorkerPool::Run(int index) {
   }
   {
     absl::MutexLock lock(&mu_);
-    workers_[static_cast<size_t>(index)].tid = static_cast<pid_t>(::syscall(SYS_gettid));
+    workers_[static_cast<size_t>(index)].tid = tid;
   }
   while (true) {
     absl::AnyInvocable<void() &&> task;

@@ -926,15 +926,14 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     };
     report.loadgen_cpu_cores = (cpu(self_end) - cpu(self_start)) / report.measured_window_s;
   }
-  const double machine_span_s =
-      1e-9 * static_cast<double>(machine_end.monotonic_ns - machine_start.monotonic_ns);
-  if (machine_start.ok && machine_end.ok && machine_span_s > 0 && report.measured_window_s > 0) {
+  if (const MachineCores cores = CoresBetween(machine_start, machine_end);
+      cores.ok && report.measured_window_s > 0) {
     MachineUsage& m = report.machine;
     const double w = report.measured_window_s;
     m.sampled = true;
-    m.cpus = machine_end.cpus;
-    m.busy_cores = BusyCores(machine_start, machine_end);
-    m.steal_cores = (machine_end.steal_s - machine_start.steal_s) / machine_span_s;
+    m.cpus = cores.cpus;
+    m.busy_cores = cores.busy;
+    m.steal_cores = cores.steal;
     m.other_cores = m.busy_cores - report.loadgen_cpu_cores;
     if (o.server_pid > 0 && server_start.ok && server_end.ok) {
       m.other_cores -= (server_end.cpu_s - server_start.cpu_s) / w;

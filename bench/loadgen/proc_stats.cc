@@ -6,10 +6,11 @@
 #include <algorithm>
 #include <cctype>
 #include <cstdlib>
-#include <ctime>
 #include <fstream>
 #include <sstream>
 #include <string>
+
+#include "loadgen/host_probe.h"
 
 namespace handlift::loadgen {
 namespace {
@@ -98,9 +99,7 @@ MachineSample SampleMachine() {
     }
   }
   if (!have_total || s.cpus == 0) return s;
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  s.monotonic_ns = static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+  s.monotonic_ns = MonotonicNs();
   const double tick_s = TickSeconds();
   s.idle_s = static_cast<double>(v[3] + v[4]) * tick_s;
   s.steal_s = static_cast<double>(v[7]) * tick_s;
@@ -108,11 +107,16 @@ MachineSample SampleMachine() {
   return s;
 }
 
-double BusyCores(const MachineSample& start, const MachineSample& end) {
-  if (!start.ok || !end.ok || end.monotonic_ns <= start.monotonic_ns) return 0;
+MachineCores CoresBetween(const MachineSample& start, const MachineSample& end) {
+  MachineCores c;
+  if (!start.ok || !end.ok || end.monotonic_ns <= start.monotonic_ns) return c;
   const double span_s = 1e-9 * static_cast<double>(end.monotonic_ns - start.monotonic_ns);
-  const double cpus = end.cpus;
-  return std::clamp(cpus - (end.idle_s - start.idle_s) / span_s, 0.0, cpus);
+  c.ok = true;
+  c.cpus = end.cpus;
+  c.busy = std::clamp(c.cpus - (end.idle_s - start.idle_s) / span_s, 0.0,
+                      static_cast<double>(c.cpus));
+  c.steal = (end.steal_s - start.steal_s) / span_s;
+  return c;
 }
 
 std::vector<int> FindKdamondThreads() {

@@ -38,9 +38,15 @@ struct MachineSample {
   int64_t monotonic_ns = 0;
 };
 MachineSample SampleMachine();
-// The CPUs busy on average between two samples (0..cpus); 0 unless both are ok
-// and in order.
-double BusyCores(const MachineSample& start, const MachineSample& end);
+// The machine's average use between two samples, in cores; ok is false (and
+// the rest 0) unless both samples are ok and in order.
+struct MachineCores {
+  bool ok = false;
+  int cpus = 0;
+  double busy = 0;  // 0..cpus
+  double steal = 0;
+};
+MachineCores CoresBetween(const MachineSample& start, const MachineSample& end);
 
 // The pids of the kernel's DAMON threads (comm "kdamond.N"), found once by
 // scanning /proc; empty if DAMON does not run. Their CPU comes from

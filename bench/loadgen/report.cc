@@ -256,7 +256,7 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
         &s,
         "  vs %s (same run): throughput %.3fx; latency p50 %.2fx, p90 %.2fx, p99 %.2fx, "
         "p99.9 %.2fx",
-        baseline->options.label.empty() ? "baseline" : baseline->options.label, q.throughput,
+        LabelOf(*baseline, "baseline"), q.throughput,
         q.p50, q.p90, q.p99, q.p999);
     if (o.mode == Mode::kOpenLoop) absl::StrAppendFormat(&s, "; from-schedule p99 %.2fx", q.sched_p99);
     s += "\n";

@@ -205,13 +205,16 @@ TEST(MachineSampleTest, BusyCoresCountWorkDoneBetweenTicks) {
   const MachineSample end = SampleMachine();
   const double self = ProcessCpuSeconds() - self_start;
   const double span_s = 1e-9 * static_cast<double>(end.monotonic_ns - start.monotonic_ns);
-  const double busy = BusyCores(start, end);
+  const MachineCores cores = CoresBetween(start, end);
+  ASSERT_TRUE(cores.ok);
+  const double busy = cores.busy;
   // At least this process's own work (other processes only add to it),
   // at most every CPU.
   EXPECT_GE(busy * span_s, 0.97 * self)
       << "busy " << busy << " cores over " << span_s << " s, this process alone " << self << " s";
   EXPECT_LE(busy, start.cpus);
-  EXPECT_EQ(BusyCores(end, start), 0) << "samples out of order";
+  EXPECT_FALSE(CoresBetween(end, start).ok) << "samples out of order";
+  EXPECT_EQ(CoresBetween(end, start).busy, 0);
 }
 
 }  // namespace
