@@ -63,6 +63,10 @@ std::vector<Flag> Flags(ParsedConfig* c) {
       {"track-search-every", Kind::kInt,
        "search (not track) at least every this many frames (0 = no limit)",
        &o->lift_options.track_search_every},
+      {"track-palm-flip", Kind::kBool,
+       "tracked frames also test the palm's mirror pose, so kPalmFlipAmbiguous is set on them "
+       "as on searched ones (about twice the lift's CPU)",
+       &o->lift_options.track_tests_palm_flip},
       {"lift-inline", Kind::kBool,
        "lift a frame on the gRPC thread that read it when its session has none in flight "
        "(false: every frame goes through the lift pool)",

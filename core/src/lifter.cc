@@ -153,10 +153,7 @@ class FrameSolver {
     auto add = [&](const PalmSolution& s) {
       if (!std::isfinite(s.cost)) return;
       for (const PalmSolution& c : candidates) {
-        if (internal::RotationDistance(c.rotation, s.rotation) < 0.05 &&
-            (c.wrist - s.wrist).norm() < 0.005) {
-          return;
-        }
+        if (SamePalm(c, s)) return;
       }
       candidates.push_back(s);
     };
@@ -329,10 +326,42 @@ class FrameSolver {
                 s.pose, &s.flags);
     }
     AddPalmFlags(s);
+    // The palm's mirror pose, tested as the search tests it (Solve()):
+    // both scaled-orthographic starts refined in the search's two passes
+    // (without the tilt prior, then with it); if they are two poses, the
+    // one nearer the tracked palm is its own, and the other is screened by
+    // its palm cost, a lower bound of its total, before it is solved whole.
+    if (options_.track_tests_palm_flip) {
+      Eigen::Matrix3d r[2];
+      Eigen::Vector3d o[2];
+      PalmSolution palms[2];
+      const int n = WeakPerspectiveInit(r, o);
+      const double tilt_w = tilt_w_;
+      for (int i = 0; i < n; ++i) {
+        tilt_w_ = 0;
+        const PalmSolution first =
+            RefinePalm(r[i], o[i], options_.max_iterations,
+                       std::max(options_.tolerance_px, kFirstPassTolerancePx));
+        tilt_w_ = tilt_w;
+        if (std::isfinite(first.cost)) {
+          palms[i] = RefinePalm(first.rotation, first.wrist, 4, options_.tolerance_px);
+        }
+      }
+      if (n == 2 && std::isfinite(palms[0].cost) && std::isfinite(palms[1].cost) &&
+          !SamePalm(palms[0], palms[1])) {
+        const Eigen::Matrix3d& tracked = s.pose.hand_rotation;
+        const PalmSolution& mirror = internal::RotationDistance(tracked, palms[0].rotation) <
+                                             internal::RotationDistance(tracked, palms[1].rotation)
+                                         ? palms[1]
+                                         : palms[0];
+        const double flip_below = options_.flip_ratio * s.cost + s.used * 0.25;
+        if (mirror.cost < flip_below && SolveRest(mirror).cost < flip_below) {
+          s.flags |= kPalmFlipAmbiguous;
+        }
+      }
+    }
     // The thumb MCP's two sphere cuts, tested as the search tests them but
-    // from the tracked palm pose (~1 % of a tracked lift). The palm's mirror
-    // pose is not tested: that takes a second palm fit, most of what
-    // tracking saves.
+    // from the tracked palm pose (~1 % of a tracked lift).
     {
       PalmSolution palm_pose;
       palm_pose.rotation = s.pose.hand_rotation;
@@ -381,6 +410,12 @@ class FrameSolver {
     tilt_w_ = options_.tilt_prior * sigma;
     noise_px_ = sigma;
     return sigma;
+  }
+
+  // Whether two palm fits are one pose (the search's duplicate test).
+  static bool SamePalm(const PalmSolution& a, const PalmSolution& b) {
+    return internal::RotationDistance(a.rotation, b.rotation) < 0.05 &&
+           (a.wrist - b.wrist).norm() < 0.005;
   }
 
   // Scaled-orthographic pose of the planar palm: the two mirror solutions

@@ -369,6 +369,89 @@ TEST(LifterTest, TrackedFramesFlagTheThumbCutAsTheSearchDoes) {
   std::printf("thumb cut ambiguous in %d of %d frames\n", ambiguous, ambiguous + clear);
 }
 
+// The joints of `j` moved rigidly so that the palm's centre is `depth` ahead
+// of the camera on its axis and the palm's normal is `tilt_rad` off the
+// viewing ray: near 0 a small planar palm and its mirror image project
+// almost alike (§2.4's flip).
+Joints3 FacingTheCamera(const Joints3& j, double tilt_rad, double depth) {
+  const Eigen::Vector3d w = j[kWrist], a = j[kIndexMcp], b = j[kPinkyMcp];
+  const Eigen::Vector3d c = (w + a + b + j[kMiddleMcp] + j[kRingMcp]) / 5.0;
+  const Eigen::Vector3d n = (a - w).cross(b - w).normalized();
+  const Eigen::Vector3d want =
+      Eigen::AngleAxisd(tilt_rad, Eigen::Vector3d::UnitX()) * Eigen::Vector3d(0, 0, -1);
+  const Eigen::Matrix3d r = Eigen::Quaterniond::FromTwoVectors(n, want).toRotationMatrix();
+  Joints3 out;
+  for (int k = 0; k < kNumJoints; ++k) out[k] = r * (j[k] - c) + Eigen::Vector3d(0, 0, depth);
+  return out;
+}
+
+// Lifts of 20-frame sequences of four users, their palms turned `tilt_deg`
+// off the camera's axis 0.6 m ahead: the 11 keypoints with 1 px of noise,
+// searched, then tracked from the search's pose with and without
+// LiftOptions::track_tests_palm_flip.
+struct FlipCounts {
+  int frames = 0, searched_flagged = 0;
+  int tracked = 0, tracked_flagged = 0, tracked_agree = 0, flagged_by_default = 0;
+};
+FlipCounts FlipsFacingTheCamera(double tilt_deg) {
+  FlipCounts c;
+  std::mt19937 rng(5);
+  LiftOptions asked;
+  asked.track_tests_palm_flip = true;
+  for (uint64_t seed : {41, 42, 43, 44}) {
+    const SynthSequence s = Sequence(seed, Handedness::kRight, SynthCamera::kFrontal, 20);
+    const Lifter lifter = MakeLifter(s.profile, asked);
+    const Lifter by_default = MakeLifter(s.profile);
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Joints3 j = FacingTheCamera(s.joints[n], tilt_deg * std::numbers::pi / 180, 0.6);
+      const Keypoints2D k = Project(s.camera, j, RequiredJointsMask(), 1.0, &rng);
+      auto searched = lifter.Lift(k, s.camera);
+      EXPECT_TRUE(searched.ok()) << searched.status();
+      if (!searched.ok()) continue;
+      ++c.frames;
+      const uint32_t flip = searched->flags & kPalmFlipAmbiguous;
+      c.searched_flagged += flip != 0;
+      auto tracked = lifter.Track(k, s.camera, searched->pose, searched->noise_px);
+      auto plain = by_default.Track(k, s.camera, searched->pose, searched->noise_px);
+      EXPECT_TRUE(tracked.ok() && plain.ok());
+      if (!tracked.ok() || !plain.ok() || (tracked->flags & kTracked) == 0) continue;
+      ++c.tracked;
+      c.tracked_flagged += (tracked->flags & kPalmFlipAmbiguous) != 0;
+      c.tracked_agree += (tracked->flags & kPalmFlipAmbiguous) == flip;
+      c.flagged_by_default += (plain->flags & kPalmFlipAmbiguous) != 0;
+      if (tracked->flags & kPalmFlipAmbiguous) {
+        EXPECT_NE(tracked->flags & kResolvedFromPrevious, 0u) << "seed " << seed << " frame " << n;
+      }
+    }
+  }
+  std::printf(
+      "tilt %4.1f deg: the search flags %d of %d frames; of %d tracked, %d flagged (%d agree)\n",
+      tilt_deg, c.searched_flagged, c.frames, c.tracked, c.tracked_flagged, c.tracked_agree);
+  return c;
+}
+
+TEST(LifterTest, APalmFacingTheCameraIsFlaggedAsAFlipAndATiltedOneIsNot) {
+  // Face-on, a small planar palm and its mirror image project almost alike;
+  // turned 45 degrees, perspective tells them apart.
+  const FlipCounts face_on = FlipsFacingTheCamera(3);
+  EXPECT_GE(face_on.searched_flagged, face_on.frames / 5);
+  const FlipCounts turned = FlipsFacingTheCamera(45);
+  EXPECT_EQ(turned.searched_flagged, 0);
+}
+
+TEST(LifterTest, TrackedFramesFlagThePalmFlipAsTheSearchDoesWhenAsked) {
+  for (double tilt_deg : {3.0, 6.0, 12.0}) {
+    const FlipCounts c = FlipsFacingTheCamera(tilt_deg);
+    ASSERT_GT(c.tracked, c.frames / 2);
+    EXPECT_GT(c.tracked_flagged, 0);
+    // The tracked frame's cost (its own refinement of the search's pose)
+    // is not quite the search's, so a frame at the threshold may differ.
+    EXPECT_GE(c.tracked_agree, c.tracked * 19 / 20) << "tilt " << tilt_deg;
+    // Off by default: the flag is the search's alone.
+    EXPECT_EQ(c.flagged_by_default, 0);
+  }
+}
+
 TEST(LifterTest, BadTrackingOptionsAreRefusedByName) {
   const auto p = std::make_shared<const HandProfile>(HandProfile::DefaultAdult());
   LiftOptions o;

@@ -55,8 +55,9 @@ enum LiftFlag : uint32_t {
   kHitLimits = 1u << 17,
   // Tracked from the previous frame (Lifter::Track) without the full
   // search. kPalmFlipAmbiguous, which takes the search's second palm fit
-  // to tell, is then not set; the other bits are tested as the search
-  // tests them, and any of them set kResolvedFromPrevious too.
+  // to tell, is then set only with LiftOptions::track_tests_palm_flip; the
+  // other bits are tested as the search tests them, and any of them set
+  // kResolvedFromPrevious too.
   kTracked = 1u << 18,
 };
 constexpr uint32_t FingerPlaneFlag(int f) { return kFingerPlaneContainsRayBase << f; }
@@ -127,6 +128,15 @@ struct LiftOptions {
   // (warm-started), which can leave a basin tracking would keep; so at most
   // track_search_every - 1 frames in a row are tracked. 0: no limit.
   int track_search_every = 30;
+  // Whether a tracked frame also tests the palm's mirror pose, as the
+  // search does, so that kPalmFlipAmbiguous is set on tracked frames too.
+  // It takes the search's two palm fits on every tracked frame, and the
+  // whole mirror solution wherever its palm cost cannot rule it out: about
+  // twice the instructions per lift (scripts/lift_instructions.sh, 21
+  // keypoints: +83 %, +92 %, +114 % at 0.3, 1, 3 px). Off: tracked frames
+  // leave the flag clear, and the searched ones (at least one in
+  // track_search_every) set it.
+  bool track_tests_palm_flip = false;
   FingerTableOptions tables;
 };
 
