@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <string>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "server/log.h"
@@ -67,10 +68,13 @@ void WorkerPool::Watch() {
   // Promotes within a quarter of the wait, and wakes at most once a second.
   const absl::Duration period = std::clamp(after / 4, absl::Milliseconds(10), absl::Seconds(1));
   bool warned = false;
+  // What to log, gathered under the lock and written after it: a slow log
+  // sink must not hold up the pool's threads.
+  std::vector<double> promoted_running_s;
+  int refused_errno = 0;
   absl::MutexLock lock(&mu_);
   while (!mu_.AwaitWithTimeout(absl::Condition(&watch_stop_), period)) {
     const absl::Time now = absl::Now();
-    int promoted = 0;
     for (Worker& w : workers_) {
       if (w.tid == 0 || w.promoted || now - w.task_start < after) continue;
       // Marked even if refused, so a refusal is not retried every period.
@@ -81,23 +85,27 @@ void WorkerPool::Watch() {
       // allows the thread's nice value (sched(7)).
       if (::sched_setscheduler(w.tid, SCHED_OTHER, &param) == 0) {
         ++promotions_;
-        ++promoted;
-        Log(LogLevel::kInfo, "worker_promoted",
-            {{"pool", name_}, {"task_running_s", absl::ToDoubleSeconds(now - w.task_start)}});
+        promoted_running_s.push_back(absl::ToDoubleSeconds(now - w.task_start));
       } else if (!warned) {
         warned = true;
-        const int error = errno;
-        Log(LogLevel::kWarn, "worker_promotion_refused",
-            {{"pool", name_},
-             {"error", error == EPERM ? std::string("not permitted (needs CAP_SYS_NICE)")
-                                      : absl::StrCat("errno ", error)}});
+        refused_errno = errno;
       }
     }
-    if (promoted > 0 && on_promotion_) {
-      mu_.Unlock();
-      for (int i = 0; i < promoted; ++i) on_promotion_();
-      mu_.Lock();
+    if (promoted_running_s.empty() && refused_errno == 0) continue;
+    mu_.Unlock();
+    for (double running_s : promoted_running_s) {
+      Log(LogLevel::kInfo, "worker_promoted", {{"pool", name_}, {"task_running_s", running_s}});
+      if (on_promotion_) on_promotion_();
     }
+    if (refused_errno != 0) {
+      Log(LogLevel::kWarn, "worker_promotion_refused",
+          {{"pool", name_},
+           {"error", refused_errno == EPERM ? std::string("not permitted (needs CAP_SYS_NICE)")
+                                            : absl::StrCat("errno ", refused_errno)}});
+    }
+    promoted_running_s.clear();
+    refused_errno = 0;
+    mu_.Lock();
   }
 }
 
