@@ -8,6 +8,9 @@
 //   build/bench/lift_bench --benchmark_min_time=2
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <memory>
 #include <random>
@@ -167,6 +170,97 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
   SetLiftCounters(state, tracked);
 }
 BENCHMARK(BM_LiftWarmManyUsers)->ArgNames({"joints", "track"})->ArgsProduct({{11, 21}, {0, 1}});
+
+// BM_LiftWarmManyUsers with the caches disturbed before each lift, as the
+// server's lifts are: a lift runs on a gRPC thread between socket reads
+// and writes, the kernel's loopback and the other 199 sessions' frames, so
+// the lifter's code and data are rarely where the previous lift left them
+// (a tracked lift takes 16-18 us in place against 11-12 us here;
+// docs/performance.md). evict_kib of memory is written before each lift,
+// outside the timed region (manual time): 0 as above, 1024 (more than an
+// L2 cache), 65536 (more than any cache). With warm_code another user's
+// lift runs first, untimed, so only this user's own data is cold. Fixed
+// iterations, since each 64 MiB eviction takes ~1.5 ms: the first 15
+// frames of every user's stream, 93 % of them tracked.
+void BM_LiftWarmManyUsersEvicted(benchmark::State& state) {
+  constexpr int kUsers = 200;
+  const size_t evict_bytes = static_cast<size_t>(state.range(0)) * 1024;
+  const bool warm_code = state.range(1) != 0;
+  std::vector<UserStream> users;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0, 1.0);
+  for (int u = 0; u <= kUsers; ++u) {  // the last one warms the code
+    SynthOptions o;
+    o.seed = 1000 + u;
+    o.frames = 60;
+    auto seq = MakeSequence(o);
+    if (!seq.ok()) {
+      state.SkipWithError("synth");
+      return;
+    }
+    auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile));
+    if (!lifter.ok()) {
+      state.SkipWithError("lifter");
+      return;
+    }
+    UserStream us;
+    us.camera = seq->camera;
+    for (const Joints3& j : seq->joints) {
+      Keypoints2D k;
+      for (int i = 0; i < kNumJoints; ++i) {
+        k.Set(i, us.camera.Project(j[i]) + Eigen::Vector2d(noise(rng), noise(rng)));
+      }
+      us.frames.push_back(k);
+    }
+    us.lifter = std::make_unique<SequenceLifter>(*lifter);
+    users.push_back(std::move(us));
+  }
+  std::vector<uint8_t> evict(std::max<size_t>(evict_bytes, 64));
+  size_t frame = 0, warm_frame = 0;
+  int user = 0;
+  int64_t tracked = 0;
+  uint8_t stamp = 0;
+  for (auto _ : state) {
+    ++stamp;
+    for (size_t b = 0; b < evict_bytes; b += 64) evict[b] = stamp;
+    benchmark::ClobberMemory();
+    UserStream& us = users[user];
+    if (warm_code) {
+      // Another user's lift, untimed (one outside the rotation, so the
+      // timed users' sequences are untouched): the code and anything users
+      // share are back in the caches, this user's own data is not.
+      UserStream& other = users[kUsers];
+      auto o = other.lifter->Lift(other.frames[warm_frame], other.camera);
+      benchmark::DoNotOptimize(o);
+      if (++warm_frame == other.frames.size()) {
+        warm_frame = 0;
+        other.lifter->Reset();
+      }
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = us.lifter->Lift(us.frames[frame], us.camera);
+    benchmark::DoNotOptimize(r);
+    const auto t1 = std::chrono::steady_clock::now();
+    state.SetIterationTime(std::chrono::duration<double>(t1 - t0).count());
+    tracked += r.ok() && (r->flags & kTracked) != 0;
+    if (++user == kUsers) {
+      user = 0;
+      if (++frame == users[0].frames.size()) {
+        frame = 0;
+        for (UserStream& s : users) s.lifter->Reset();
+      }
+    }
+  }
+  SetLiftCounters(state, tracked);
+}
+BENCHMARK(BM_LiftWarmManyUsersEvicted)
+    ->ArgNames({"evict_kib", "warm_code"})
+    ->Args({0, 0})
+    ->Args({1024, 0})
+    ->Args({65536, 0})
+    ->Args({65536, 1})
+    ->Iterations(3000)
+    ->UseManualTime();
 
 void BM_BuildTables(benchmark::State& state) {
   const Fixture& f = GetFixture();
