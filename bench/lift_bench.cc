@@ -116,34 +116,34 @@ struct UserStream {
   std::unique_ptr<SequenceLifter> lifter;
 };
 
-void BM_LiftWarmManyUsers(benchmark::State& state) {
-  const bool all_joints = state.range(0) == 21;
-  constexpr int kUsers = 200;
+// n synthetic users' streams (seeds 1000.., 60 frames each, the joints of
+// `mask` with N(0, sigma_px^2) noise), each with a SequenceLifter of its own
+// true profile. Empty, with the benchmark skipped, if one cannot be made.
+std::vector<UserStream> MakeUserStreams(benchmark::State& state, int n, JointMask mask,
+                                        double sigma_px, const LiftOptions& options) {
   std::vector<UserStream> users;
   std::mt19937 rng(3);
-  std::normal_distribution<double> noise(0, 2.0);
-  for (int u = 0; u < kUsers; ++u) {
+  std::normal_distribution<double> noise(0, sigma_px);
+  for (int u = 0; u < n; ++u) {
     SynthOptions o;
     o.seed = 1000 + u;
     o.frames = 60;
     auto seq = MakeSequence(o);
     if (!seq.ok()) {
       state.SkipWithError("synth");
-      return;
+      return {};
     }
-    LiftOptions options;
-    options.track = state.range(1) != 0;
     auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile), options);
     if (!lifter.ok()) {
       state.SkipWithError("lifter");
-      return;
+      return {};
     }
     UserStream us;
     us.camera = seq->camera;
     for (const Joints3& j : seq->joints) {
       Keypoints2D k;
       for (int i = 0; i < kNumJoints; ++i) {
-        if (!all_joints && ((RequiredJointsMask() >> i) & 1u) == 0) continue;
+        if (((mask >> i) & 1u) == 0) continue;
         k.Set(i, us.camera.Project(j[i]) + Eigen::Vector2d(noise(rng), noise(rng)));
       }
       us.frames.push_back(k);
@@ -151,21 +151,40 @@ void BM_LiftWarmManyUsers(benchmark::State& state) {
     us.lifter = std::make_unique<SequenceLifter>(*lifter);
     users.push_back(std::move(us));
   }
-  size_t frame = 0;
-  int user = 0;
+  return users;
+}
+
+// The many-user benchmarks' order of lifts: every user's frame k, then every
+// user's frame k + 1; at the end all streams start over together.
+struct Rotation {
+  std::vector<UserStream>* users;
+  size_t count;  // users in the rotation: the first `count`
+  size_t user = 0, frame = 0;
+  UserStream& Current() { return (*users)[user]; }
+  void Next() {
+    if (++user < count) return;
+    user = 0;
+    if (++frame < (*users)[0].frames.size()) return;
+    frame = 0;
+    for (size_t u = 0; u < count; ++u) (*users)[u].lifter->Reset();
+  }
+};
+
+void BM_LiftWarmManyUsers(benchmark::State& state) {
+  constexpr int kUsers = 200;
+  LiftOptions options;
+  options.track = state.range(1) != 0;
+  std::vector<UserStream> users = MakeUserStreams(
+      state, kUsers, state.range(0) == 21 ? kAllJointsMask : RequiredJointsMask(), 2.0, options);
+  if (users.empty()) return;
+  Rotation rotation{&users, kUsers};
   int64_t tracked = 0;
   for (auto _ : state) {
-    UserStream& us = users[user];
-    auto r = us.lifter->Lift(us.frames[frame], us.camera);
+    UserStream& us = rotation.Current();
+    auto r = us.lifter->Lift(us.frames[rotation.frame], us.camera);
     tracked += r.ok() && (r->flags & kTracked) != 0;
     benchmark::DoNotOptimize(r);
-    if (++user == kUsers) {
-      user = 0;
-      if (++frame == users[0].frames.size()) {
-        frame = 0;
-        for (UserStream& s : users) s.lifter->Reset();
-      }
-    }
+    rotation.Next();
   }
   SetLiftCounters(state, tracked);
 }
@@ -186,45 +205,18 @@ void BM_LiftWarmManyUsersEvicted(benchmark::State& state) {
   constexpr int kUsers = 200;
   const size_t evict_bytes = static_cast<size_t>(state.range(0)) * 1024;
   const bool warm_code = state.range(1) != 0;
-  std::vector<UserStream> users;
-  std::mt19937 rng(3);
-  std::normal_distribution<double> noise(0, 1.0);
-  for (int u = 0; u <= kUsers; ++u) {  // the last one warms the code
-    SynthOptions o;
-    o.seed = 1000 + u;
-    o.frames = 60;
-    auto seq = MakeSequence(o);
-    if (!seq.ok()) {
-      state.SkipWithError("synth");
-      return;
-    }
-    auto lifter = Lifter::Create(std::make_shared<const HandProfile>(seq->profile));
-    if (!lifter.ok()) {
-      state.SkipWithError("lifter");
-      return;
-    }
-    UserStream us;
-    us.camera = seq->camera;
-    for (const Joints3& j : seq->joints) {
-      Keypoints2D k;
-      for (int i = 0; i < kNumJoints; ++i) {
-        k.Set(i, us.camera.Project(j[i]) + Eigen::Vector2d(noise(rng), noise(rng)));
-      }
-      us.frames.push_back(k);
-    }
-    us.lifter = std::make_unique<SequenceLifter>(*lifter);
-    users.push_back(std::move(us));
-  }
+  // One more user than the rotation: the one that warms the code.
+  std::vector<UserStream> users = MakeUserStreams(state, kUsers + 1, kAllJointsMask, 1.0, {});
+  if (users.empty()) return;
+  Rotation rotation{&users, kUsers};
+  size_t warm_frame = 0;
   std::vector<uint8_t> evict(std::max<size_t>(evict_bytes, 64));
-  size_t frame = 0, warm_frame = 0;
-  int user = 0;
   int64_t tracked = 0;
   uint8_t stamp = 0;
   for (auto _ : state) {
     ++stamp;
     for (size_t b = 0; b < evict_bytes; b += 64) evict[b] = stamp;
     benchmark::ClobberMemory();
-    UserStream& us = users[user];
     if (warm_code) {
       // Another user's lift, untimed (one outside the rotation, so the
       // timed users' sequences are untouched): the code and anything users
@@ -237,19 +229,14 @@ void BM_LiftWarmManyUsersEvicted(benchmark::State& state) {
         other.lifter->Reset();
       }
     }
+    UserStream& us = rotation.Current();
     const auto t0 = std::chrono::steady_clock::now();
-    auto r = us.lifter->Lift(us.frames[frame], us.camera);
+    auto r = us.lifter->Lift(us.frames[rotation.frame], us.camera);
     benchmark::DoNotOptimize(r);
     const auto t1 = std::chrono::steady_clock::now();
     state.SetIterationTime(std::chrono::duration<double>(t1 - t0).count());
     tracked += r.ok() && (r->flags & kTracked) != 0;
-    if (++user == kUsers) {
-      user = 0;
-      if (++frame == users[0].frames.size()) {
-        frame = 0;
-        for (UserStream& s : users) s.lifter->Reset();
-      }
-    }
+    rotation.Next();
   }
   SetLiftCounters(state, tracked);
 }
