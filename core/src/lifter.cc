@@ -298,7 +298,7 @@ class FrameSolver {
     SetNoiseWeightsFromSigma(std::clamp(stream_noise_px, kMinNoisePx, kMaxNoisePx));
     HandSolution s;
     s.pose = *previous_;
-    RefineJointly(&s);
+    RefineJointly(&s, /*from_previous=*/true);
     if (!std::isfinite(s.cost)) return false;
     // The gate, per group of joints: the palm's (wrist, MCPs, thumb CMC)
     // and each finger's own.
@@ -917,6 +917,21 @@ class FrameSolver {
     return x;
   }
 
+  // The decrease of the cost that the Gauss-Newton model of `a` predicts
+  // for `step`, the solution of (H + mu diag(H)) step = -g: the cost is
+  // modelled as c + 2 g.step + step.H.step (a.g is half its gradient), so
+  // the decrease is -g.step + mu step.diag(H).step.
+  static double PredictedDecrease(const ArrowSystem& a,
+                                  const Eigen::Matrix<double, kJointParams, 1>& step, double mu) {
+    double damped = 0;
+    for (int i = 0; i < kHandParams; ++i) damped += (a.hand(i, i) + 1e-12) * step(i) * step(i);
+    for (int f = 0; f < kNumFingers; ++f) {
+      const auto s = step.segment<4>(ChainParams(f));
+      damped += s.dot((a.chain[f].diagonal().array() + 1e-12).matrix().cwiseProduct(s));
+    }
+    return -a.g.dot(step) + mu * damped;
+  }
+
   // ForwardKinematics restricted to what the thumb angles move: the thumb
   // MCP, IP and tip (camera frame) into (*out)[kThumbMcp..kThumbTip].
   void ThumbJoints(const HandPose& pose, Joints3* out) const {
@@ -936,7 +951,7 @@ class FrameSolver {
   // noise. Levenberg-Marquardt over all 27 pose parameters from the
   // decomposed solution; bounds by an active set (LiftOptions::hold_bounds)
   // and projection.
-  void RefineJointly(HandSolution* sol) const {
+  void RefineJointly(HandSolution* sol, bool from_previous = false) const {
     constexpr int kN = kJointParams;
     HandPose pose = sol->pose;
     Joints3 q;  // the joints of `pose`
@@ -1093,6 +1108,11 @@ class FrameSolver {
         const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         if (c2 <= cost) {
           max_step = step.cwiseAbs().maxCoeff();
+          // LiftOptions::track_model_agreement.
+          const bool model_agrees =
+              from_previous && options_.track_model_agreement > 0 && mu <= 1e-2 &&
+              std::abs((cost - c2) - PredictedDecrease(sys, step, mu)) <=
+                  options_.track_model_agreement * options_.refine_tolerance * cost;
           // Converged when this step's decrease, or the next one's as the
           // last two predict it (the iteration converges about linearly,
           // each decrease a roughly constant fraction of the one before),
@@ -1100,7 +1120,7 @@ class FrameSolver {
           // out was a quarter of a tracked lift.
           const double decrease = cost - c2;
           const double tolerance = options_.refine_tolerance * cost;
-          if (decrease <= tolerance ||
+          if (model_agrees || decrease <= tolerance ||
               (last_decrease > 0 && decrease * decrease <= tolerance * last_decrease)) {
             max_step = 0;
           }
@@ -1233,6 +1253,9 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
   if (!(options.track_gate_sigmas > 0) || options.track_search_every < 0) {
     return absl::InvalidArgumentError(
         "lifter: track_gate_sigmas must be > 0 and track_search_every >= 0");
+  }
+  if (!(options.track_model_agreement >= 0 && options.track_model_agreement < 1e6)) {
+    return absl::InvalidArgumentError("lifter: track_model_agreement must be in [0, 1e6)");
   }
   auto tables = GetHandTables(*profile, options.tables);
   if (!tables.ok()) return tables.status();

@@ -285,6 +285,50 @@ TEST(SequenceLifterTest, TrackingIsAsAccurateAsTheSearchAndSearchesOnSchedule) {
   }
 }
 
+TEST(SequenceLifterTest, TrackedRefinementsStopWhenTheirModelAgreesAndLoseNothing) {
+  // LiftOptions::track_model_agreement: a tracked refinement that lands
+  // where its Gauss-Newton model said it would stops there, instead of
+  // taking one more iteration to find that out. Detector-like noise on all
+  // joints: fewer iterations per tracked frame, the same accuracy.
+  LiftOptions off;
+  off.track_model_agreement = 0;
+  int64_t iterations[2] = {0, 0}, tracked[2] = {0, 0};
+  double error_mm[2] = {0, 0};
+  // 20 users: one sequence's error moves either way with any change to the
+  // refinement's path (here by up to 9 % per user; over the 20, -0.5 %).
+  constexpr int kUsers = 20, kFrames = 240;
+  for (uint64_t seed = 31; seed < 31 + kUsers; ++seed) {
+    const SynthSequence s = Sequence(seed, Handedness::kRight, SynthCamera::kEgocentric, kFrames);
+    SequenceLifter lifters[2] = {SequenceLifter(MakeLifter(s.profile)),
+                                 SequenceLifter(MakeLifter(s.profile, off))};
+    std::mt19937 rng(seed);
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask, 1.0, &rng);
+      for (int v = 0; v < 2; ++v) {
+        auto r = lifters[v].Lift(k, s.camera);
+        ASSERT_TRUE(r.ok()) << r.status();
+        ExpectCompliant(s.profile, *r);
+        if (r->flags & kTracked) {
+          ++tracked[v];
+          iterations[v] += r->iterations;
+        }
+        for (int j = 0; j < kNumJoints; ++j) {
+          error_mm[v] += 1000 * (r->joints[j] - s.joints[n][j]).norm();
+        }
+      }
+    }
+  }
+  ASSERT_GT(tracked[0], kUsers * kFrames * 3 / 4);
+  ASSERT_GT(tracked[1], kUsers * kFrames * 3 / 4);
+  const double mean_iterations[2] = {static_cast<double>(iterations[0]) / tracked[0],
+                                     static_cast<double>(iterations[1]) / tracked[1]};
+  std::printf("tracked iterations per frame %.3f (off: %.3f); mean error %.3f mm (off: %.3f)\n",
+              mean_iterations[0], mean_iterations[1], error_mm[0] / (kUsers * kFrames * kNumJoints),
+              error_mm[1] / (kUsers * kFrames * kNumJoints));
+  EXPECT_LT(mean_iterations[0], 0.9 * mean_iterations[1]);
+  EXPECT_LT(error_mm[0], 1.02 * error_mm[1]);
+}
+
 TEST(LifterTest, TrackingFromThePreviousPoseIsExactAndARefusedTrackSearches) {
   const SynthSequence s = Sequence(23);
   const SynthSequence other = Sequence(24, Handedness::kRight, SynthCamera::kFrontal, 10);
@@ -463,6 +507,13 @@ TEST(LifterTest, BadTrackingOptionsAreRefusedByName) {
   o.track_search_every = -1;
   l = Lifter::Create(p, o);
   EXPECT_NE(l.status().message().find("track_search_every"), std::string::npos);
+  for (double agreement : {-1.0, std::nan("")}) {
+    o = {};
+    o.track_model_agreement = agreement;
+    l = Lifter::Create(p, o);
+    EXPECT_EQ(l.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_NE(l.status().message().find("track_model_agreement"), std::string::npos);
+  }
   const Lifter lifter = MakeLifter(*p);
   const SynthSequence s = Sequence(25, Handedness::kRight, SynthCamera::kEgocentric, 2);
   const Keypoints2D k = Project(s.camera, s.joints[1], kAllJointsMask);

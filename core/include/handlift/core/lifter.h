@@ -72,6 +72,18 @@ struct LiftOptions {
   // inside the noise (on STB at 3 px, 1e-2 and 0 differ by 0.001 AUC) and
   // the iterations it took were half the lift's time.
   double refine_tolerance = 1e-2;
+  // A tracked frame's refinement (it starts from the previous pose, near
+  // the answer) also stops after a lightly damped step whose actual
+  // decrease its Gauss-Newton model predicted to within this many
+  // refine_tolerance x cost: the cost is then quadratic where the step
+  // landed, so the step reached the minimum about as well as another would.
+  // That saves the iteration which only finds out (21 keypoints,
+  // scripts/lift_instructions.sh: -28/-20/-11 % instructions per frame at
+  // 0.3/1/3 px; error unchanged within 1.5 standard errors on 96 synthetic
+  // users, but +2 % at 0.3 px, scripts/lift_accuracy.py). Not for searched
+  // frames: from a far start the model can agree on one step and the next
+  // linearisation still find more (docs/performance.md, session 16). 0: off.
+  double track_model_agreement = 1.0;
   // Levenberg-Marquardt steps per finger chain in the decomposed solve,
   // before the joint refinement, for chains with observed middle joints.
   // (A chain seen only at its tip is left to the joint refinement: the tip
