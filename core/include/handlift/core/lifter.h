@@ -79,8 +79,8 @@ struct LiftOptions {
   // landed, so the step reached the minimum about as well as another would.
   // That saves the iteration which only finds out (21 keypoints,
   // scripts/lift_instructions.sh: -28/-20/-11 % instructions per frame at
-  // 0.3/1/3 px; error unchanged within 1.5 standard errors on 96 synthetic
-  // users, but +2 % at 0.3 px, scripts/lift_accuracy.py). Not for searched
+  // 0.3/1/3 px; on 96 synthetic users the error moved by less than 2
+  // standard errors, except +2 % at 0.3 px, scripts/lift_accuracy.py). Not for searched
   // frames: from a far start the model can agree on one step and the next
   // linearisation still find more (docs/performance.md, session 16). 0: off.
   double track_model_agreement = 1.0;
