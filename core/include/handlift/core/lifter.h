@@ -78,7 +78,7 @@ struct LiftOptions {
   // refine_tolerance x cost: the cost is then quadratic where the step
   // landed, so the step reached the minimum about as well as another would.
   // That saves the iteration which only finds out (21 keypoints,
-  // scripts/lift_instructions.sh: -28/-20/-11 % instructions per frame at
+  // scripts/lift_instructions.sh: -28/-19/-10 % instructions per frame at
   // 0.3/1/3 px; on 96 synthetic users the error moved by less than 2
   // standard errors, except +2 % at 0.3 px, scripts/lift_accuracy.py). Not for searched
   // frames: from a far start the model can agree on one step and the next
