@@ -243,7 +243,7 @@ class FrameSolver {
     // differ by whole mirror flips, which the decomposed costs already tell
     // apart, and the joint step is the expensive one.
     if (std::isfinite(best.cost)) RefineJointly(&best);
-    const double flip_below = options_.flip_ratio * best.cost + best.used * 0.25;
+    const double flip_below = FlipBelow(best);
     for (const PalmSolution* palm : unsolved) {
       if (runner_up_reproj >= flip_below && palm->cost < flip_below) {
         runner_up_reproj = std::min(runner_up_reproj, SolveRest(*palm).cost);
@@ -354,7 +354,7 @@ class FrameSolver {
                                              internal::RotationDistance(tracked, palms[1].rotation)
                                          ? palms[1]
                                          : palms[0];
-        const double flip_below = options_.flip_ratio * s.cost + s.used * 0.25;
+        const double flip_below = FlipBelow(s);
         if (mirror.cost < flip_below && SolveRest(mirror).cost < flip_below) {
           s.flags |= kPalmFlipAmbiguous;
         }
@@ -410,6 +410,14 @@ class FrameSolver {
     tilt_w_ = options_.tilt_prior * sigma;
     noise_px_ = sigma;
     return sigma;
+  }
+
+  // The cost below which another palm's solution ties with `best`'s, so
+  // that the palm's mirror flip is ambiguous: LiftOptions::flip_ratio times
+  // its cost, plus a quarter px^2 per joint used, which lets two near-exact
+  // fits tie. The search's test and the tracked frames' (track_tests_palm_flip).
+  double FlipBelow(const HandSolution& best) const {
+    return options_.flip_ratio * best.cost + best.used * 0.25;
   }
 
   // Whether two palm fits are one pose (the search's duplicate test).
@@ -872,6 +880,10 @@ class FrameSolver {
     }
   }
 
+  // Added to diag(H) in the damping, so a parameter the data do not move
+  // (a zero column) is still damped.
+  static constexpr double kDampingFloor = 1e-12;
+
   // Solves (H + mu diag(H)) x = -g for the block-arrow H. With each chain
   // block factorised as L L^T, X = L^-1 H_bG makes the Schur complement
   // H_GG - X^T X: five 4 x 4 factorisations and one 8 x 8 instead of a
@@ -879,7 +891,9 @@ class FrameSolver {
   static Eigen::Matrix<double, kJointParams, 1> SolveBlockArrow(const ArrowSystem& a, double mu) {
     constexpr int kG = kHandParams;
     Eigen::Matrix<double, kJointParams, 1> x;
-    auto damp = [mu](auto* m) { m->diagonal() += mu * (m->diagonal().array() + 1e-12).matrix(); };
+    auto damp = [mu](auto* m) {
+      m->diagonal() += mu * (m->diagonal().array() + kDampingFloor).matrix();
+    };
     Eigen::Matrix<double, kG, kG> schur = a.hand;
     damp(&schur);
     Eigen::Matrix<double, kG, 1> rhs = a.g.head<kG>();
@@ -924,10 +938,12 @@ class FrameSolver {
   static double PredictedDecrease(const ArrowSystem& a,
                                   const Eigen::Matrix<double, kJointParams, 1>& step, double mu) {
     double damped = 0;
-    for (int i = 0; i < kHandParams; ++i) damped += (a.hand(i, i) + 1e-12) * step(i) * step(i);
+    for (int i = 0; i < kHandParams; ++i) {
+      damped += (a.hand(i, i) + kDampingFloor) * step(i) * step(i);
+    }
     for (int f = 0; f < kNumFingers; ++f) {
       const auto s = step.segment<4>(ChainParams(f));
-      damped += s.dot((a.chain[f].diagonal().array() + 1e-12).matrix().cwiseProduct(s));
+      damped += s.dot((a.chain[f].diagonal().array() + kDampingFloor).matrix().cwiseProduct(s));
     }
     return -a.g.dot(step) + mu * damped;
   }
@@ -1108,11 +1124,6 @@ class FrameSolver {
         const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         if (c2 <= cost) {
           max_step = step.cwiseAbs().maxCoeff();
-          // LiftOptions::track_model_agreement.
-          const bool model_agrees =
-              from_previous && options_.track_model_agreement > 0 && mu <= 1e-2 &&
-              std::abs((cost - c2) - PredictedDecrease(sys, step, mu)) <=
-                  options_.track_model_agreement * options_.refine_tolerance * cost;
           // Converged when this step's decrease, or the next one's as the
           // last two predict it (the iteration converges about linearly,
           // each decrease a roughly constant fraction of the one before),
@@ -1120,6 +1131,11 @@ class FrameSolver {
           // out was a quarter of a tracked lift.
           const double decrease = cost - c2;
           const double tolerance = options_.refine_tolerance * cost;
+          // LiftOptions::track_model_agreement.
+          const bool model_agrees = from_previous && options_.track_model_agreement > 0 &&
+                                    mu <= 1e-2 &&
+                                    std::abs(decrease - PredictedDecrease(sys, step, mu)) <=
+                                        options_.track_model_agreement * tolerance;
           if (model_agrees || decrease <= tolerance ||
               (last_decrease > 0 && decrease * decrease <= tolerance * last_decrease)) {
             max_step = 0;
