@@ -25,6 +25,7 @@ endif()
 if(HANDLIFT_BUILD_SERVICE)
   find_package(nlohmann_json 3 REQUIRED)
   add_library(handlift_loadgen_lib STATIC
+    loadgen/affinity.cc
     loadgen/histogram.cc
     loadgen/host_probe.cc
     loadgen/loadgen.cc
@@ -34,7 +35,7 @@ if(HANDLIFT_BUILD_SERVICE)
   target_link_libraries(handlift_loadgen_lib
     PUBLIC handlift_proto handlift_core gRPC::grpc++ absl::status absl::statusor
     PRIVATE nlohmann_json::nlohmann_json absl::strings absl::str_format absl::synchronization
-            absl::time handlift_warnings)
+            absl::time absl::cleanup handlift_warnings)
   add_executable(handlift-loadgen loadgen/main.cc)
   target_link_libraries(handlift-loadgen PRIVATE handlift_loadgen_lib absl::strings absl::synchronization
                       handlift_warnings)

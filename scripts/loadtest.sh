@@ -26,7 +26,12 @@
 #   each for the open scenario); LOADTEST_DROP_CACHES=1 (root) drops the
 #   clean page cache before each server starts, leaving a DAMON pageout
 #   scheme nothing to reclaim meanwhile (docs/performance.md, run AN: it was
-#   not what made the tail on this machine).
+#   not what made the tail on this machine). LOADTEST_LOADGEN_CPUS: the
+#   CPUs the generator's threads run on (handlift-loadgen --cpus), in both
+#   runs of every pair; default: the last CPU when there are two or more, so
+#   the generator's wake-ups preempt the server on one CPU and leave it the
+#   others, as remote clients would (docs/performance.md, session 18); "all"
+#   leaves it unconfined.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
@@ -67,6 +72,18 @@ closed_duration=${LOADTEST_CLOSED_DURATION:-30}
 # (docs/performance.md, session 14).
 warmup_max=${LOADTEST_WARMUP_MAX:-240}
 workers=${LOADTEST_WORKERS:-0}
+allowed_cpus=$(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/self/status)
+if [ "$(nproc)" -ge 2 ]; then
+  loadgen_cpus=${LOADTEST_LOADGEN_CPUS:-${allowed_cpus##*[,-]}}
+else
+  loadgen_cpus=${LOADTEST_LOADGEN_CPUS:-all}
+fi
+cpus_flag=()
+if [ "$loadgen_cpus" != all ]; then
+  cpus_flag=(--cpus "$loadgen_cpus")
+  echo "loadtest: the load generator runs on CPU $loadgen_cpus of $allowed_cpus" \
+    "(LOADTEST_LOADGEN_CPUS=all: anywhere)" >&2
+fi
 if ((quick)); then open_duration=10; closed_duration=10; fi
 
 server_pid=""
@@ -119,14 +136,15 @@ run_pair() {
   start_server "$out/$name-echo-server.log" --echo
   # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label echo \
-    --json "$out/$name-echo.json" "${echo_frames[@]}" "$@" ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
+    --json "$out/$name-echo.json" "${cpus_flag[@]}" "${echo_frames[@]}" "$@" \
+    ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
   stop_server
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
   start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
   # shellcheck disable=SC2086
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
-    --baseline "$out/$name-echo.json" --json "$out/$name-service.json" \
+    --baseline "$out/$name-echo.json" --json "$out/$name-service.json" "${cpus_flag[@]}" \
     --warmup-until-calibrated --warmup-max "$warmup_max" "${service_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} |
     tee "$out/$name-service.txt"
@@ -169,6 +187,10 @@ def host(x):
             f"{h['late_total_ms']:.1f} ms in all, the worst {h['max_late_ms']:.1f} ms, "
             f"work unit p50 {h['work_us_p50']:.2f} us")
 print(f"{'':6s} host probe: service {host(r)}; echo {host(e)}")
+def placement(x):
+    g, m = x.get("loadgen_cpus", []), x.get("machine_cpus", [])
+    return "anywhere" if g == m else f"CPU {','.join(map(str, g))} of {','.join(map(str, m))}"
+print(f"{'':6s} generator: service {placement(r)}; echo {placement(e)}")
 # The loadgen's reasons to doubt this ratio (ComparabilityCautions).
 for c in b.get("cautions", []):
     print(f"{'':6s} caution: {c}")

@@ -48,8 +48,8 @@ constexpr int kFifoPriority = 1;
 
 }  // namespace
 
-absl::StatusOr<std::unique_ptr<HostProbe>> HostProbe::Start(int64_t period_ns,
-                                                            int64_t threshold_ns) {
+absl::StatusOr<std::unique_ptr<HostProbe>> HostProbe::Start(int64_t period_ns, int64_t threshold_ns,
+                                                            const std::vector<int>& cpus) {
   if (period_ns <= 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("host probe: period must be > 0 ns, got ", period_ns));
@@ -60,9 +60,18 @@ absl::StatusOr<std::unique_ptr<HostProbe>> HostProbe::Start(int64_t period_ns,
   }
   cpu_set_t allowed;
   CPU_ZERO(&allowed);
-  if (sched_getaffinity(0, sizeof allowed, &allowed) != 0) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("host probe: sched_getaffinity: ", std::strerror(errno)));
+  if (cpus.empty()) {
+    if (sched_getaffinity(0, sizeof allowed, &allowed) != 0) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("host probe: sched_getaffinity: ", std::strerror(errno)));
+    }
+  } else {
+    for (int cpu : cpus) {
+      if (cpu < 0 || cpu >= CPU_SETSIZE) {
+        return absl::InvalidArgumentError(absl::StrCat("host probe: no CPU ", cpu));
+      }
+      CPU_SET(cpu, &allowed);
+    }
   }
   std::unique_ptr<HostProbe> probe(new HostProbe(period_ns, threshold_ns));
   for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {

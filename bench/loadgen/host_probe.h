@@ -37,7 +37,7 @@ struct LateWakeup {
 };
 
 struct HostProbeResult {
-  int cpus = 0;         // threads run, one per CPU of the process's affinity mask
+  int cpus = 0;         // threads run, one per CPU probed
   int64_t wakeups = 0;  // all threads'
   int64_t max_late_ns = 0;
   int64_t late_count = 0;        // wake-ups at least the threshold late
@@ -56,13 +56,15 @@ class HostProbe {
  public:
   static constexpr size_t kMaxRecorded = 100000;  // per CPU
 
-  // Starts one thread per CPU, each waking every period_ns. FailedPrecondition
+  // Starts one thread per CPU of `cpus` (empty: of the calling thread's
+  // affinity mask), each pinned there and waking every period_ns. FailedPrecondition
   // if the kernel refuses SCHED_FIFO or the pinning (SCHED_FIFO needs root or
   // CAP_SYS_NICE, and real-time budget in the cgroup): without it the
   // lateness would include the guest's own scheduling, which is what the load
   // test measures, so nothing runs. InvalidArgument unless 0 < period_ns and
   // 0 <= threshold_ns.
-  static absl::StatusOr<std::unique_ptr<HostProbe>> Start(int64_t period_ns, int64_t threshold_ns);
+  static absl::StatusOr<std::unique_ptr<HostProbe>> Start(int64_t period_ns, int64_t threshold_ns,
+                                                          const std::vector<int>& cpus = {});
   // Stops and joins the threads if Stop was not called.
   ~HostProbe();
   HostProbe(const HostProbe&) = delete;

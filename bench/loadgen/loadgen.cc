@@ -15,11 +15,13 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/cleanup/cleanup.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 #include "handlift/core/synth.h"
 #include "handlift/v1/handlift.grpc.pb.h"
+#include "loadgen/affinity.h"
 #include "loadgen/host_probe.h"
 #include "loadgen/proc_stats.h"
 
@@ -600,6 +602,9 @@ absl::Status Validate(const LoadgenOptions& o) {
   if (!(o.ramp_s >= 0) || o.ramp_s > 3600) return bad("--ramp: must be in [0, 3600] s");
   if (o.channels < 1 || o.channels > 1024) return bad("--channels: must be in 1..1024");
   if (o.pollers < 1 || o.pollers > 64) return bad("--pollers: must be in 1..64");
+  for (int c : o.cpus) {
+    if (c < 0) return bad(absl::StrCat("--cpus: no CPU ", c));
+  }
   if (!(o.noise_px >= 0) || o.noise_px > 100) return bad("--noise-px: must be in [0, 100]");
   if (o.sequence_frames < 2 || o.sequence_frames > 100000) {
     return bad("--sequence-frames: must be in 2..100000");
@@ -640,6 +645,28 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   LoadReport report;
   report.options = options;
   const LoadgenOptions& o = report.options;
+  absl::StatusOr<std::vector<int>> machine_cpus = AllowedCpus();
+  if (!machine_cpus.ok()) return machine_cpus.status();
+  report.machine_cpus = *machine_cpus;
+  report.loadgen_cpus = *machine_cpus;
+  if (!o.cpus.empty()) {
+    for (int c : o.cpus) {
+      if (!std::binary_search(machine_cpus->begin(), machine_cpus->end(), c)) {
+        return absl::InvalidArgumentError(absl::StrCat("--cpus: CPU ", c,
+                                                       " is not one this process may run on (",
+                                                       FormatCpuList(*machine_cpus), ")"));
+      }
+    }
+    // Before any traffic, and before this run's gRPC threads start, so they
+    // inherit it; threads gRPC started earlier are moved too.
+    if (absl::Status s = ConfineProcess(o.cpus); !s.ok()) return s;
+    report.loadgen_cpus = o.cpus;
+  }
+  // The caller's threads get their CPUs back however the run ends. By
+  // copies: `report` has been moved from by the time this runs.
+  absl::Cleanup restore_cpus = [confined = !o.cpus.empty(), cpus = report.machine_cpus] {
+    if (confined) ConfineProcess(cpus).IgnoreError();
+  };
   std::string prefix = o.user_prefix;
   if (prefix.empty()) {
     prefix = absl::StrCat("loadgen-", getpid(), "-", absl::ToUnixMillis(absl::Now()), "-");
@@ -718,8 +745,10 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   // delay the window's first sends. It counts from the window's start.
   std::unique_ptr<HostProbe> host_probe;
   if (o.host_probe_ms > 0) {
+    // Every CPU of the machine, the server's too, not only the generator's.
     auto probe = HostProbe::Start(static_cast<int64_t>(o.host_probe_ms * 1e6),
-                                  static_cast<int64_t>(o.host_probe_threshold_ms * 1e6));
+                                  static_cast<int64_t>(o.host_probe_threshold_ms * 1e6),
+                                  report.machine_cpus);
     if (probe.ok()) {
       host_probe = *std::move(probe);
     } else {

@@ -69,6 +69,12 @@ struct LoadgenOptions {
   // at the default 2 ms on 2 CPUs.
   double host_probe_ms = 2;
   double host_probe_threshold_ms = 1;
+  // Non-empty: the generator's threads run on these CPUs only (affinity.h)
+  // for the run, and on the CPUs they had again after it. The host probe
+  // still watches every CPU the process had at the start. On a machine
+  // shared with the server, this keeps the generator's wake-ups off the
+  // server's other CPUs (docs/performance.md, session 18).
+  std::vector<int> cpus;
   // Keep a record of every frame scheduled in the measured window
   // (LoadReport::frames, 64 bytes each: 46 MB for 200 sessions x 60 Hz x 60 s).
   bool record_frames = false;
@@ -206,6 +212,9 @@ struct LoadReport {
   std::vector<double> calibration_times_s;
   ServerUsage server;
   double loadgen_cpu_cores = 0;  // the generator's own CPU over the window
+  // The CPUs the generator's threads ran on, and those the process had at
+  // the start (equal unless LoadgenOptions::cpus confined them).
+  std::vector<int> loadgen_cpus, machine_cpus;
   MachineUsage machine;
   HostProbeSummary host_probe;
   double loadavg_start = 0, loadavg_end = 0;

@@ -9,6 +9,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
+#include "loadgen/affinity.h"
 #include "loadgen/loadgen.h"
 
 namespace {
@@ -48,6 +49,10 @@ round-trip latency, throughput, drops, errors and calibration times.
                             which steal time may not show (default 2; 0 = off;
                             needs root, else reported as not run)
   --host-probe-threshold-ms MS  (default 1)
+  --cpus LIST               run the generator's threads on these CPUs only, e.g. 1 or
+                            2-3 (default: wherever it may run). On the server's machine
+                            this keeps its wake-ups off the server's other CPUs; the
+                            host probe still watches every CPU
   --json PATH               write the report as JSON
   --frames-csv PATH         write every measured frame's times as CSV (ms from the
                             window's start; 64 bytes of memory per frame while running)
@@ -155,6 +160,10 @@ int main(int argc, char** argv) {
       ok = dbl(&o.host_probe_ms);
     } else if (a == "--host-probe-threshold-ms") {
       ok = dbl(&o.host_probe_threshold_ms);
+    } else if (a == "--cpus") {
+      auto cpus = handlift::loadgen::ParseCpuList(v);
+      if (!cpus.ok()) return UsageError("--cpus: " + std::string(cpus.status().message()));
+      o.cpus = *std::move(cpus);
     } else if (a == "--json") {
       json_path = v;
     } else if (a == "--frames-csv") {

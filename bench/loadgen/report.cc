@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "loadgen/affinity.h"
 #include "loadgen/loadgen.h"
 
 namespace handlift::loadgen {
@@ -232,7 +233,12 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
     }
     s += "\n";
   }
-  absl::StrAppendFormat(&s, "  loadgen itself: %.3f CPU cores\n", r.loadgen_cpu_cores);
+  absl::StrAppendFormat(&s, "  loadgen itself: %.3f CPU cores", r.loadgen_cpu_cores);
+  if (r.loadgen_cpus != r.machine_cpus && !r.loadgen_cpus.empty()) {
+    absl::StrAppend(&s, ", its threads confined to CPU ", FormatCpuList(r.loadgen_cpus), " of ",
+                    FormatCpuList(r.machine_cpus), " (--cpus)");
+  }
+  s += "\n";
   if (r.machine.sampled) {
     const MachineUsage& m = r.machine;
     absl::StrAppendFormat(&s,
@@ -287,6 +293,13 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                     x->machine.other_cores));
     }
   }
+  if (!r.loadgen_cpus.empty() && !baseline.loadgen_cpus.empty() &&
+      r.loadgen_cpus != baseline.loadgen_cpus) {
+    out.push_back(absl::StrFormat("the generator ran on CPU %s for %s and on CPU %s for %s",
+                                  FormatCpuList(r.loadgen_cpus), LabelOf(r, "this run"),
+                                  FormatCpuList(baseline.loadgen_cpus),
+                                  LabelOf(baseline, "baseline")));
+  }
   const HostProbeSummary& a = r.host_probe;
   const HostProbeSummary& b = baseline.host_probe;
   if (a.ran && b.ran && a.work_us_p50 > 0 && b.work_us_p50 > 0 &&
@@ -325,7 +338,8 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"calibration_frames", o.calibration_frames},
                   {"server_pid", o.server_pid},
                   {"host_probe_ms", o.host_probe_ms},
-                  {"host_probe_threshold_ms", o.host_probe_threshold_ms}};
+                  {"host_probe_threshold_ms", o.host_probe_threshold_ms},
+                  {"cpus", o.cpus}};
   j["sessions_opened"] = r.sessions_opened;
   j["warmup_used_s"] = r.warmup_used_s;
   j["window_start_monotonic_ns"] = r.window_start_monotonic_ns;
@@ -368,6 +382,8 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
       {"rss_mb_start", r.server.rss_mb_start}, {"rss_mb_end", r.server.rss_mb_end},
       {"rss_mb_peak", r.server.rss_mb_peak},   {"anon_huge_mb_end", r.server.anon_huge_mb_end}};
   j["loadgen_cpu_cores"] = r.loadgen_cpu_cores;
+  j["loadgen_cpus"] = r.loadgen_cpus;
+  j["machine_cpus"] = r.machine_cpus;
   j["machine"] = {
       {"sampled", r.machine.sampled},         {"cpus", r.machine.cpus},
       {"busy_cores", r.machine.busy_cores},   {"other_cores", r.machine.other_cores},
@@ -428,6 +444,8 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
       r.machine.sampled = m->value("sampled", false);
       r.machine.other_cores = m->value("other_cores", 0.0);
     }
+    r.loadgen_cpus = j.value("loadgen_cpus", std::vector<int>());
+    r.machine_cpus = j.value("machine_cpus", std::vector<int>());
     return r;
   } catch (const json::exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(source, ": not a loadgen report: ", e.what()));

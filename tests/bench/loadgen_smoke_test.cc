@@ -4,8 +4,10 @@
 // calibrating with a calibrated profile, the schedule was kept and the
 // report is complete; also the echo baseline and the report's JSON round
 // trip.
+#include <dirent.h>
 #include <fcntl.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -14,13 +16,17 @@
 #include <chrono>
 #include <cstdint>
 #include <cstring>
+#include <fstream>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_join.h"
+#include "loadgen/affinity.h"
 #include "loadgen/histogram.h"
 #include "loadgen/loadgen.h"
 
@@ -253,6 +259,80 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
   EXPECT_NE(with_ratio.find("throughput 1.000x"), std::string::npos) << with_ratio;
 }
 
+// Every thread of this process and the CPUs it may run on, from /proc.
+std::vector<std::pair<std::string, std::string>> ThreadCpus() {
+  std::vector<std::pair<std::string, std::string>> out;
+  DIR* dir = opendir("/proc/self/task");
+  if (dir == nullptr) return out;
+  while (const dirent* e = readdir(dir)) {
+    if (e->d_name[0] == '.') continue;
+    std::ifstream status(std::string("/proc/self/task/") + e->d_name + "/status");
+    std::string line;
+    while (std::getline(status, line)) {
+      if (line.rfind("Cpus_allowed_list:", 0) == 0) {
+        out.emplace_back(e->d_name, std::string(absl::StripAsciiWhitespace(line.substr(18))));
+      }
+    }
+  }
+  closedir(dir);
+  return out;
+}
+
+TEST(LoadgenSmokeTest, ConfinedToOneCpuEveryThreadRunsThereAndGetsItsCpusBack) {
+  const absl::StatusOr<std::vector<int>> all = AllowedCpus();
+  ASSERT_TRUE(all.ok()) << all.status();
+  if (all->size() < 2) GTEST_SKIP() << "one CPU: nothing to confine to";
+  SpawnedServer echo({"--echo"});
+  ASSERT_GT(echo.port(), 0);
+  LoadgenOptions o = Smoke(echo);
+  o.warmup_until_calibrated = false;
+  o.host_probe_ms = 0;  // its threads pin themselves to every CPU
+  o.cpus = {all->back()};
+  o.label = "echo-confined";
+  // Midway through the window, every thread of the process (gRPC's, the
+  // generator's, this watcher) should be on the one CPU, including threads
+  // that earlier tests' gRPC calls left running.
+  std::vector<std::pair<std::string, std::string>> during;
+  std::thread watcher([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(2000));
+    during = ThreadCpus();
+  });
+  auto r = RunLoad(o);
+  watcher.join();
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->total_errors, 0);
+  EXPECT_EQ(r->loadgen_cpus, o.cpus);
+  EXPECT_EQ(r->machine_cpus, *all);
+  ASSERT_GT(during.size(), 3u);
+  for (const auto& [tid, cpus] : during) {
+    EXPECT_EQ(cpus, FormatCpuList(o.cpus)) << "thread " << tid;
+  }
+  // Afterwards the caller's threads have their CPUs back.
+  EXPECT_EQ(*AllowedCpus(), *all);
+  for (const auto& [tid, cpus] : ThreadCpus()) {
+    EXPECT_EQ(cpus, FormatCpuList(*all)) << "thread " << tid;
+  }
+  const std::string summary = HumanSummary(*r);
+  EXPECT_NE(summary.find("its threads confined to CPU " + FormatCpuList(o.cpus) + " of " +
+                         FormatCpuList(*all)),
+            std::string::npos)
+      << summary;
+  // The JSON keeps the placement, and a baseline placed differently is a
+  // caution on the comparison.
+  auto back = ParseReportJson(ReportJson(*r), "report");
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->loadgen_cpus, o.cpus);
+  EXPECT_EQ(back->machine_cpus, *all);
+  LoadReport unconfined = *back;
+  unconfined.loadgen_cpus = *all;
+  unconfined.options.label = "echo";
+  const std::vector<std::string> cautions = ComparabilityCautions(*back, unconfined);
+  ASSERT_EQ(cautions.size(), 1u);
+  EXPECT_EQ(cautions[0], "the generator ran on CPU " + FormatCpuList(o.cpus) +
+                             " for echo-confined and on CPU " + FormatCpuList(*all) + " for echo");
+  EXPECT_TRUE(ComparabilityCautions(*back, *back).empty());
+}
+
 TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
   LoadgenOptions o;
   o.sessions = 0;
@@ -263,6 +343,13 @@ TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
   o = LoadgenOptions();
   o.pollers = 0;
   EXPECT_NE(RunLoad(o).status().message().find("--pollers"), std::string::npos);
+  o = LoadgenOptions();
+  o.cpus = {-1};
+  EXPECT_NE(RunLoad(o).status().message().find("--cpus: no CPU -1"), std::string::npos);
+  o = LoadgenOptions();
+  o.cpus = {CPU_SETSIZE - 1};  // no machine here has that many
+  EXPECT_NE(RunLoad(o).status().message().find("is not one this process may run on"),
+            std::string::npos);
   EXPECT_FALSE(ParseReportJson("{", "x.json").ok());
 }
 
