@@ -69,8 +69,9 @@ struct LoadgenOptions {
   // at the default 2 ms on 2 CPUs.
   double host_probe_ms = 2;
   double host_probe_threshold_ms = 1;
-  // Non-empty: the generator's threads run on these CPUs only (affinity.h)
-  // for the run, and on the CPUs they had again after it. The host probe
+  // Non-empty: every thread of the process runs on these CPUs only
+  // (affinity.h) for the run, and afterwards on the CPUs the calling thread
+  // had at its start (a thread pinned elsewhere before is not). The host probe
   // still watches every CPU the process had at the start. On a machine
   // shared with the server, this keeps the generator's wake-ups off the
   // server's other CPUs (docs/performance.md, session 18).

@@ -317,20 +317,12 @@ TEST(LoadgenSmokeTest, ConfinedToOneCpuEveryThreadRunsThereAndGetsItsCpusBack) {
                          FormatCpuList(*all)),
             std::string::npos)
       << summary;
-  // The JSON keeps the placement, and a baseline placed differently is a
-  // caution on the comparison.
+  // The JSON keeps the placement (ComparabilityTest checks the caution it
+  // makes when the two sides differ).
   auto back = ParseReportJson(ReportJson(*r), "report");
   ASSERT_TRUE(back.ok()) << back.status();
   EXPECT_EQ(back->loadgen_cpus, o.cpus);
   EXPECT_EQ(back->machine_cpus, *all);
-  LoadReport unconfined = *back;
-  unconfined.loadgen_cpus = *all;
-  unconfined.options.label = "echo";
-  const std::vector<std::string> cautions = ComparabilityCautions(*back, unconfined);
-  ASSERT_EQ(cautions.size(), 1u);
-  EXPECT_EQ(cautions[0], "the generator ran on CPU " + FormatCpuList(o.cpus) +
-                             " for echo-confined and on CPU " + FormatCpuList(*all) + " for echo");
-  EXPECT_TRUE(ComparabilityCautions(*back, *back).empty());
 }
 
 TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
@@ -385,6 +377,17 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
       << c[2];
   // Nothing measured (no probe, no /proc): nothing to say.
   EXPECT_TRUE(ComparabilityCautions(LoadReport(), LoadReport()).empty());
+  // The generator on one CPU for one side and anywhere for the other; the
+  // same placement on both sides is no caution.
+  LoadReport confined = QuietWindow("service");
+  LoadReport anywhere = QuietWindow("echo");
+  confined.machine_cpus = anywhere.machine_cpus = anywhere.loadgen_cpus = {0, 1};
+  confined.loadgen_cpus = {1};
+  const std::vector<std::string> placed = ComparabilityCautions(confined, anywhere);
+  ASSERT_EQ(placed.size(), 1u) << absl::StrJoin(placed, "; ");
+  EXPECT_EQ(placed[0], "the generator ran on CPU 1 for service and on CPU 0-1 for echo");
+  anywhere.loadgen_cpus = {1};
+  EXPECT_TRUE(ComparabilityCautions(confined, anywhere).empty());
   // The summary and the JSON carry them, and the JSON reads back what they
   // need.
   EXPECT_NE(HumanSummary(service, &echo).find("caution, the two windows were not alike"),
