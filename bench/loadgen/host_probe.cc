@@ -6,10 +6,10 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <cstring>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "loadgen/affinity.h"
 
 namespace handlift::loadgen {
 
@@ -58,24 +58,22 @@ absl::StatusOr<std::unique_ptr<HostProbe>> HostProbe::Start(int64_t period_ns, i
     return absl::InvalidArgumentError(
         absl::StrCat("host probe: threshold must be >= 0 ns, got ", threshold_ns));
   }
-  cpu_set_t allowed;
-  CPU_ZERO(&allowed);
-  if (cpus.empty()) {
-    if (sched_getaffinity(0, sizeof allowed, &allowed) != 0) {
+  std::vector<int> probed = cpus;
+  if (probed.empty()) {
+    absl::StatusOr<std::vector<int>> allowed = AllowedCpus();
+    if (!allowed.ok()) {
       return absl::FailedPreconditionError(
-          absl::StrCat("host probe: sched_getaffinity: ", std::strerror(errno)));
+          absl::StrCat("host probe: ", allowed.status().message()));
     }
-  } else {
-    for (int cpu : cpus) {
-      if (cpu < 0 || cpu >= CPU_SETSIZE) {
-        return absl::InvalidArgumentError(absl::StrCat("host probe: no CPU ", cpu));
-      }
-      CPU_SET(cpu, &allowed);
-    }
+    probed = *std::move(allowed);
   }
+  std::sort(probed.begin(), probed.end());
+  probed.erase(std::unique(probed.begin(), probed.end()), probed.end());
   std::unique_ptr<HostProbe> probe(new HostProbe(period_ns, threshold_ns));
-  for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {
-    if (!CPU_ISSET(cpu, &allowed)) continue;
+  for (int cpu : probed) {
+    if (cpu < 0 || cpu >= CPU_SETSIZE) {
+      return absl::InvalidArgumentError(absl::StrCat("host probe: no CPU ", cpu));
+    }
     auto slot = std::make_unique<PerCpu>();
     slot->cpu = cpu;
     probe->slots_.push_back(std::move(slot));
