@@ -1,5 +1,6 @@
 #include "server/service.h"
 
+#include <chrono>
 #include <cmath>
 #include <deque>
 #include <random>
@@ -85,7 +86,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
         return;
       }
     }
-    StartRead(&request_);
+    ArmRead();
   }
 
   // --- gRPC reactions -------------------------------------------------------
@@ -105,6 +106,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
       return;
     }
     const int64_t receive_ns = WallClockNanos();
+    const bool behind = std::chrono::steady_clock::now() - read_armed_ < kBehindWithin;
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
       if (!session) {
@@ -120,7 +122,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
                     Invalid("attach.session_id",
                             absl::StrCat("this stream is attached to session ", session->id(),
                                          ", not ", request_.attach().session_id())));
-        StartRead(&request_);
+        ArmRead();
         return;
       }
       if (request_.keypoints_size() == 0) {
@@ -133,7 +135,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
         ack.set_server_send_time_ns(WallClockNanos());
         AddOutstanding();
         Send(std::move(ack));
-        StartRead(&request_);
+        ArmRead();
         return;
       }
     }
@@ -155,15 +157,29 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
       frame.keypoints = *std::move(keypoints);
       AddOutstanding();
       if (session->Submit(keep, std::move(frame))) {
-        // Lifted here, after the read is re-armed: a frame arriving during
-        // the lift takes the session's newest-frame-wins slot instead of
-        // queueing behind it in gRPC.
-        StartRead(&request_);
-        session->LiftClaimed();
+        // Lifted here, on gRPC's thread.
+        if (behind) {
+          // This frame was already waiting when the read was armed, so more
+          // may be queued behind it: re-armed before the lift, they take
+          // the session's newest-frame-wins slot instead of each being
+          // lifted in turn.
+          ArmRead();
+          session->LiftClaimed();
+        } else {
+          // Re-armed after the reply: gRPC sends its flow-control update
+          // for this frame (a WINDOW_UPDATE, due as soon as a read is
+          // pending) in the reply's write rather than in a segment of its
+          // own, which the client would have to wake up for
+          // (docs/performance.md, "Session 19"). Re-arming after a reply
+          // that finished the stream is safe: gRPC holds the call until this
+          // reaction returns, and the read then fails.
+          session->LiftClaimed();
+          ArmRead();
+        }
         return;
       }
     }
-    StartRead(&request_);
+    ArmRead();
   }
 
   void OnWriteDone(bool ok) override {
@@ -297,6 +313,20 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
                     status);
   }
 
+  // A read that completes this soon after it was armed found its frame
+  // already waiting in gRPC: the client is ahead of the session. (A paced
+  // client's next frame comes a frame period after the reply, 16.7 ms at
+  // 60 Hz.)
+  static constexpr std::chrono::microseconds kBehindWithin{1000};
+
+  // Re-arms the stream's read; the time lets the next OnReadDone tell
+  // whether its frame was waiting. Only the read reactions call it, one at a
+  // time, as for request_.
+  void ArmRead() {
+    read_armed_ = std::chrono::steady_clock::now();
+    StartRead(&request_);
+  }
+
   // The next gRPC operation due, if any; marks it started.
   Op NextOpLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     Op op;
@@ -341,6 +371,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
   grpc::CallbackServerContext* const ctx_;
   const std::string peer_;
   v1::FrameIn request_;      // only touched by the read reactions
+  std::chrono::steady_clock::time_point read_armed_;  // as request_
   v1::PoseOut writing_msg_;  // the reply being written (owned by writing_)
   std::shared_ptr<StreamReactor> self_;
 

@@ -129,8 +129,9 @@ class Session : public std::enable_shared_from_this<Session> {
   // the session's stream, or a draining/closed session, gets the frame
   // answered with an error status instead. Returns true if the frame was
   // claimed for the caller's thread (inline lifts on, session idle): the
-  // caller must then call LiftClaimed(), and should re-arm its read first so
-  // frames arriving during the lift take the newest-frame-wins slot.
+  // caller must then call LiftClaimed(). A caller that re-arms its read
+  // first lets frames arriving during the lift take the newest-frame-wins
+  // slot (StreamReactor does when its client is ahead of the session).
   [[nodiscard]] bool Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame);
   // Lifts and answers the frame the last Submit() that returned true
   // claimed, on the calling thread.
