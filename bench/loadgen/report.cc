@@ -280,6 +280,8 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   constexpr double kHostPauseMs = 20;
   constexpr double kWorkUnitRatio = 1.10;
   constexpr double kOtherCores = 0.1;
+  constexpr double kInterruptedP99Us = 5;
+  constexpr double kInterruptedRatio = 5;
   std::vector<std::string> out;
   const LoadReport* both[2] = {&r, &baseline};
   for (const LoadReport* x : both) {
@@ -308,6 +310,24 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
         "the host ran the CPUs at different speeds (the probe's work unit p50 %.2f us for %s, "
         "%.2f us for %s)",
         a.work_us_p50, LabelOf(r, "this run"), b.work_us_p50, LabelOf(baseline, "baseline")));
+  }
+  // The work unit runs on a real-time thread: only interrupts, the kernel's
+  // non-preemptible sections or the host can stretch it. A p99 many times
+  // the other window's means the CPUs were taken away from the guest in
+  // more than 1 % of its wake-ups (run HA, docs/performance.md, session 19:
+  // 22.3 against 0.51 us; 0.50-0.86 us in every quiet window).
+  if (a.ran && b.ran && a.work_us_p99 > 0 && b.work_us_p99 > 0) {
+    const bool a_worse = a.work_us_p99 >= b.work_us_p99;
+    const HostProbeSummary& hit = a_worse ? a : b;
+    const HostProbeSummary& other = a_worse ? b : a;
+    if (hit.work_us_p99 >= kInterruptedP99Us &&
+        hit.work_us_p99 >= kInterruptedRatio * other.work_us_p99) {
+      out.push_back(absl::StrFormat(
+          "the %s window's CPUs were interrupted more often (the probe's work unit p99 %.1f us, "
+          "against %.2f us for %s)",
+          LabelOf(a_worse ? r : baseline, a_worse ? "this run" : "baseline"), hit.work_us_p99,
+          other.work_us_p99, LabelOf(a_worse ? baseline : r, a_worse ? "baseline" : "this run")));
+    }
   }
   return out;
 }
@@ -439,6 +459,7 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
       r.host_probe.max_late_ms = h->value("max_late_ms", 0.0);
       r.host_probe.late_total_ms = h->value("late_total_ms", 0.0);
       r.host_probe.work_us_p50 = h->value("work_us_p50", 0.0);
+      r.host_probe.work_us_p99 = h->value("work_us_p99", 0.0);
     }
     if (const auto m = j.find("machine"); m != j.end() && m->is_object()) {
       r.machine.sampled = m->value("sampled", false);

@@ -352,6 +352,7 @@ LoadReport QuietWindow(const std::string& label) {
   r.host_probe.ran = true;
   r.host_probe.max_late_ms = 2.5;
   r.host_probe.work_us_p50 = 0.55;
+  r.host_probe.work_us_p99 = 0.60;
   r.machine.sampled = true;
   r.machine.other_cores = 0.02;
   return r;
@@ -388,6 +389,25 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   EXPECT_EQ(placed[0], "the generator ran on CPU 1 for service and on CPU 0-1 for echo");
   anywhere.loadgen_cpus = {1};
   EXPECT_TRUE(ComparabilityCautions(confined, anywhere).empty());
+  // Run HA's service window: the probe's work unit interrupted in more than
+  // 1 % of its wake-ups. Twice the other's p99, or a few us, is no caution.
+  LoadReport interrupted = QuietWindow("service");
+  interrupted.host_probe.work_us_p99 = 1.2;
+  EXPECT_TRUE(ComparabilityCautions(interrupted, QuietWindow("echo")).empty());
+  interrupted.host_probe.work_us_p99 = 22.27;
+  LoadReport quiet = QuietWindow("echo");
+  quiet.host_probe.work_us_p99 = 0.51;
+  for (const bool service_first : {true, false}) {
+    const std::vector<std::string> hit = service_first ? ComparabilityCautions(interrupted, quiet)
+                                                       : ComparabilityCautions(quiet, interrupted);
+    ASSERT_EQ(hit.size(), 1u) << absl::StrJoin(hit, "; ");
+    EXPECT_EQ(hit[0],
+              "the service window's CPUs were interrupted more often (the probe's work unit p99 "
+              "22.3 us, against 0.51 us for echo)");
+  }
+  auto interrupted_back = ParseReportJson(ReportJson(interrupted), "service.json");
+  ASSERT_TRUE(interrupted_back.ok()) << interrupted_back.status();
+  EXPECT_EQ(ComparabilityCautions(*interrupted_back, quiet).size(), 1u);
   // The summary and the JSON carry them, and the JSON reads back what they
   // need.
   EXPECT_NE(HumanSummary(service, &echo).find("caution, the two windows were not alike"),
