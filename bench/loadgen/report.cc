@@ -313,20 +313,20 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   }
   // The work unit runs on a real-time thread: only interrupts, the kernel's
   // non-preemptible sections or the host can stretch it. A p99 many times
-  // the other window's means the CPUs were taken away from the guest in
-  // more than 1 % of its wake-ups (run HA, docs/performance.md, session 19:
-  // 22.3 against 0.51 us; 0.50-0.86 us in every quiet window).
+  // the other window's means that window's CPUs were interrupted in more
+  // than 1 % of the probe's wake-ups (run HA, docs/performance.md, session
+  // 19: 22.3 against 0.51 us; 0.50-0.86 us in the quiet windows).
   if (a.ran && b.ran && a.work_us_p99 > 0 && b.work_us_p99 > 0) {
-    const bool a_worse = a.work_us_p99 >= b.work_us_p99;
-    const HostProbeSummary& hit = a_worse ? a : b;
-    const HostProbeSummary& other = a_worse ? b : a;
-    if (hit.work_us_p99 >= kInterruptedP99Us &&
-        hit.work_us_p99 >= kInterruptedRatio * other.work_us_p99) {
+    const bool this_run_worse = a.work_us_p99 >= b.work_us_p99;
+    const LoadReport& worse = this_run_worse ? r : baseline;
+    const LoadReport& calmer = this_run_worse ? baseline : r;
+    const double hit = worse.host_probe.work_us_p99, calm = calmer.host_probe.work_us_p99;
+    if (hit >= kInterruptedP99Us && hit >= kInterruptedRatio * calm) {
       out.push_back(absl::StrFormat(
           "the %s window's CPUs were interrupted more often (the probe's work unit p99 %.1f us, "
           "against %.2f us for %s)",
-          LabelOf(a_worse ? r : baseline, a_worse ? "this run" : "baseline"), hit.work_us_p99,
-          other.work_us_p99, LabelOf(a_worse ? baseline : r, a_worse ? "baseline" : "this run")));
+          LabelOf(worse, this_run_worse ? "this run" : "baseline"), hit, calm,
+          LabelOf(calmer, this_run_worse ? "baseline" : "this run")));
     }
   }
   return out;
