@@ -311,6 +311,20 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
         "%.2f us for %s)",
         a.work_us_p50, LabelOf(r, "this run"), b.work_us_p50, LabelOf(baseline, "baseline")));
   }
+  // The service does all the echo's work and lifts as well, so on the same
+  // machine it cannot need less server CPU per frame. When it did, the
+  // machine ran faster in its window (run HD, docs/performance.md, session
+  // 19: 62.0 against 62.9 us, where the service needed 3-14 us more in the
+  // other runs; the probe's work unit did not show it).
+  if (r.server.sampled && baseline.server.sampled && r.server_mode != "echo" &&
+      baseline.server_mode == "echo" && r.server.cpu_s_per_frame > 0 &&
+      r.server.cpu_s_per_frame <= baseline.server.cpu_s_per_frame) {
+    out.push_back(absl::StrFormat(
+        "%s needed no more server CPU per frame than %s (%.1f against %.1f us): the machine "
+        "ran faster in its window",
+        LabelOf(r, "this run"), LabelOf(baseline, "the baseline"), 1e6 * r.server.cpu_s_per_frame,
+        1e6 * baseline.server.cpu_s_per_frame));
+  }
   // The work unit runs on a real-time thread: only interrupts, the kernel's
   // non-preemptible sections or the host can stretch it. A p99 many times
   // the other window's means that window's CPUs were interrupted in more
@@ -460,6 +474,10 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
       r.host_probe.late_total_ms = h->value("late_total_ms", 0.0);
       r.host_probe.work_us_p50 = h->value("work_us_p50", 0.0);
       r.host_probe.work_us_p99 = h->value("work_us_p99", 0.0);
+    }
+    if (const auto sv = j.find("server"); sv != j.end() && sv->is_object()) {
+      r.server.sampled = sv->value("sampled", false);
+      r.server.cpu_s_per_frame = 1e-6 * sv->value("cpu_us_per_frame", 0.0);
     }
     if (const auto m = j.find("machine"); m != j.end() && m->is_object()) {
       r.machine.sampled = m->value("sampled", false);

@@ -355,6 +355,9 @@ LoadReport QuietWindow(const std::string& label) {
   r.host_probe.work_us_p99 = 0.60;
   r.machine.sampled = true;
   r.machine.other_cores = 0.02;
+  r.server_mode = label == "echo" ? "echo" : "service";
+  r.server.sampled = true;
+  r.server.cpu_s_per_frame = label == "echo" ? 63e-6 : 72e-6;
   return r;
 }
 
@@ -408,6 +411,22 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   auto interrupted_back = ParseReportJson(ReportJson(interrupted), "service.json");
   ASSERT_TRUE(interrupted_back.ok()) << interrupted_back.status();
   EXPECT_EQ(ComparabilityCautions(*interrupted_back, quiet).size(), 1u);
+  // Run HD's open loop: the service needed less server CPU per frame than
+  // the echo, which only a faster machine allows. Its JSON reads back.
+  LoadReport faster = QuietWindow("service");
+  faster.server.cpu_s_per_frame = 62.0e-6;
+  LoadReport slower = QuietWindow("echo");
+  slower.server.cpu_s_per_frame = 62.9e-6;
+  const std::vector<std::string> sped = ComparabilityCautions(faster, slower);
+  ASSERT_EQ(sped.size(), 1u) << absl::StrJoin(sped, "; ");
+  EXPECT_EQ(sped[0],
+            "service needed no more server CPU per frame than echo (62.0 against 62.9 us): the "
+            "machine ran faster in its window");
+  auto faster_back = ParseReportJson(ReportJson(faster), "service.json");
+  ASSERT_TRUE(faster_back.ok()) << faster_back.status();
+  EXPECT_EQ(ComparabilityCautions(*faster_back, slower).size(), 1u);
+  // Between two echo runs, or the other way round, it says nothing.
+  EXPECT_TRUE(ComparabilityCautions(slower, faster).empty());
   // The summary and the JSON carry them, and the JSON reads back what they
   // need.
   EXPECT_NE(HumanSummary(service, &echo).find("caution, the two windows were not alike"),
