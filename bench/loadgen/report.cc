@@ -283,9 +283,11 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   constexpr double kInterruptedP99Us = 5;
   constexpr double kInterruptedRatio = 5;
   std::vector<std::string> out;
+  const std::string this_label = LabelOf(r, "this run");
+  const std::string baseline_label = LabelOf(baseline, "baseline");
   const LoadReport* both[2] = {&r, &baseline};
   for (const LoadReport* x : both) {
-    const std::string label = LabelOf(*x, x == &r ? "this run" : "baseline");
+    const std::string& label = x == &r ? this_label : baseline_label;
     if (x->host_probe.ran && x->host_probe.max_late_ms >= kHostPauseMs) {
       out.push_back(absl::StrFormat("the %s window had a host pause of %.1f ms", label,
                                     x->host_probe.max_late_ms));
@@ -298,9 +300,8 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   if (!r.loadgen_cpus.empty() && !baseline.loadgen_cpus.empty() &&
       r.loadgen_cpus != baseline.loadgen_cpus) {
     out.push_back(absl::StrFormat("the generator ran on CPU %s for %s and on CPU %s for %s",
-                                  FormatCpuList(r.loadgen_cpus), LabelOf(r, "this run"),
-                                  FormatCpuList(baseline.loadgen_cpus),
-                                  LabelOf(baseline, "baseline")));
+                                  FormatCpuList(r.loadgen_cpus), this_label,
+                                  FormatCpuList(baseline.loadgen_cpus), baseline_label));
   }
   const HostProbeSummary& a = r.host_probe;
   const HostProbeSummary& b = baseline.host_probe;
@@ -309,7 +310,7 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
     out.push_back(absl::StrFormat(
         "the host ran the CPUs at different speeds (the probe's work unit p50 %.2f us for %s, "
         "%.2f us for %s)",
-        a.work_us_p50, LabelOf(r, "this run"), b.work_us_p50, LabelOf(baseline, "baseline")));
+        a.work_us_p50, this_label, b.work_us_p50, baseline_label));
   }
   // The service does all the echo's work and lifts as well, so on the same
   // machine it cannot need less server CPU per frame. When it did, the
@@ -322,7 +323,7 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
     out.push_back(absl::StrFormat(
         "%s needed no more server CPU per frame than %s (%.1f against %.1f us): the machine "
         "ran faster in its window",
-        LabelOf(r, "this run"), LabelOf(baseline, "the baseline"), 1e6 * r.server.cpu_s_per_frame,
+        this_label, LabelOf(baseline, "the baseline"), 1e6 * r.server.cpu_s_per_frame,
         1e6 * baseline.server.cpu_s_per_frame));
   }
   // The work unit runs on a real-time thread: only interrupts, the kernel's
@@ -332,15 +333,14 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   // 19: 22.3 against 0.51 us; 0.50-0.86 us in the quiet windows).
   if (a.ran && b.ran && a.work_us_p99 > 0 && b.work_us_p99 > 0) {
     const bool this_run_worse = a.work_us_p99 >= b.work_us_p99;
-    const LoadReport& worse = this_run_worse ? r : baseline;
-    const LoadReport& calmer = this_run_worse ? baseline : r;
-    const double hit = worse.host_probe.work_us_p99, calm = calmer.host_probe.work_us_p99;
+    const double hit = std::max(a.work_us_p99, b.work_us_p99);
+    const double calm = std::min(a.work_us_p99, b.work_us_p99);
     if (hit >= kInterruptedP99Us && hit >= kInterruptedRatio * calm) {
       out.push_back(absl::StrFormat(
           "the %s window's CPUs were interrupted more often (the probe's work unit p99 %.1f us, "
           "against %.2f us for %s)",
-          LabelOf(worse, this_run_worse ? "this run" : "baseline"), hit, calm,
-          LabelOf(calmer, this_run_worse ? "baseline" : "this run")));
+          this_run_worse ? this_label : baseline_label, hit, calm,
+          this_run_worse ? baseline_label : this_label));
     }
   }
   return out;
