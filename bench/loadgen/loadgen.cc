@@ -298,7 +298,11 @@ class SessionStream {
           break;
         }
         OnReplyLocked();
-        StartReadLocked();
+        if (run_->options.read_with_write && inflight_.empty() && !finishing_) {
+          read_deferred_ = true;  // armed with the next write
+        } else {
+          StartReadLocked();
+        }
         PumpLocked();
         break;
       case Op::kWrite:
@@ -307,6 +311,11 @@ class SessionStream {
           // The stream is broken; Finish reports why.
           write_failed_ = true;
           unsent_.clear();
+          if (read_deferred_) {
+            // The read fails at once and finishes the call.
+            read_deferred_ = false;
+            StartReadLocked();
+          }
           break;
         }
         PumpLocked();
@@ -399,6 +408,10 @@ class SessionStream {
       writes_done_ = true;  // nothing may be written after WritesDone
       ++pending_ops_;
       rw_->WritesDone(&writes_done_tag_);
+      if (read_deferred_) {
+        read_deferred_ = false;
+        StartReadLocked();
+      }
       return;
     }
     const Queued q = unsent_.front();
@@ -436,6 +449,10 @@ class SessionStream {
     }
     ++pending_ops_;
     rw_->Write(write_msg_, &write_tag_);
+    if (read_deferred_) {
+      read_deferred_ = false;
+      StartReadLocked();
+    }
   }
 
   void OnReplyLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
@@ -537,6 +554,10 @@ class SessionStream {
   uint64_t frame_counter_ ABSL_GUARDED_BY(mu_) = 0;
   bool started_ ABSL_GUARDED_BY(mu_) = false;
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  // LoadgenOptions::read_with_write, and every sent frame was answered: the
+  // next read is armed right after the next write (or the half-close, or a
+  // failed write, so that the call still finishes).
+  bool read_deferred_ ABSL_GUARDED_BY(mu_) = false;
   bool writes_done_ ABSL_GUARDED_BY(mu_) = false;
   bool finishing_ ABSL_GUARDED_BY(mu_) = false;
   bool finish_started_ ABSL_GUARDED_BY(mu_) = false;

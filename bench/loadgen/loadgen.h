@@ -76,6 +76,15 @@ struct LoadgenOptions {
   // shared with the server, this keeps the generator's wake-ups off the
   // server's other CPUs (docs/performance.md, session 18).
   std::vector<int> cpus;
+  // After a reply that leaves no frame unanswered, arm the stream's next
+  // read only with its next write. gRPC 1.51 sends a stream's flow-control
+  // update (WINDOW_UPDATE) as soon as a read is pending after a message was
+  // consumed; armed at once, as a reader loop does (and the client library's
+  // reader thread), it leaves in a segment of its own, which the server
+  // reads and wakes for separately. Armed with the write, it rides in the
+  // frame's segment. Off by default: the generator then loads the server
+  // as the client library does (docs/performance.md, session 20).
+  bool read_with_write = false;
   // Keep a record of every frame scheduled in the measured window
   // (LoadReport::frames, 64 bytes each: 46 MB for 200 sessions x 60 Hz x 60 s).
   bool record_frames = false;
@@ -236,12 +245,16 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline = nullptr
 std::string FramesCsv(const LoadReport& r);
 // Reads back the parts of a JSON report that comparisons need.
 absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source);
-// Why a service / baseline ratio may say more about the machine than about
-// the server: a host pause of 20 ms or more in either window (the probe's
-// worst late wake-up; a quiet window's is a few ms), the host running the
-// CPUs 10 % or more slower in one window (the probe's work unit p50; the
-// service's own load makes ~5 %), or 0.1 cores or more of other processes in
-// either. Empty when none applies or nothing was measured.
+// Why a service / baseline ratio may say more about the machine (or the
+// generator) than about the server: a host pause of 20 ms or more in either
+// window (the probe's worst late wake-up; a quiet window's is a few ms), 0.1
+// cores or more of other processes in either, the generator on different
+// CPUs or arming its reads differently (read_with_write) in the two, the
+// host running the CPUs 10 % or more slower in one (the probe's work unit
+// p50; the service's own load makes ~5 %), the service needing no more
+// server CPU per frame than the echo, or one window's work unit p99 at least
+// 5 us and 5 times the other's. Empty when none applies or nothing was
+// measured.
 std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadReport& baseline);
 
 }  // namespace handlift::loadgen

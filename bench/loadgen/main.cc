@@ -33,6 +33,10 @@ round-trip latency, throughput, drops, errors and calibration times.
   --drain S                 wait for outstanding replies after the window (default 5)
   --channels N              HTTP/2 connections (default 4)
   --pollers N               completion-queue threads handling the streams (default 1)
+  --read-with-write         when every frame sent has been answered, arm the next read
+                            with the next write, so gRPC's flow-control update for the
+                            reply rides in the frame's segment (default: at once, as the
+                            client library's reader does)
   --seed N                  session i is synthetic user N + i (default 1)
   --noise-px S              Gaussian keypoint noise, pixels (default 1)
   --joints all|fl11         send all 21 joints or the paper's 11 (default all)
@@ -97,6 +101,10 @@ int main(int argc, char** argv) {
     }
     if (a == "--warmup-until-calibrated") {
       o.warmup_until_calibrated = true;
+      continue;
+    }
+    if (a == "--read-with-write") {
+      o.read_with_write = true;
       continue;
     }
     if (a == "--fail-on-errors") {

@@ -176,9 +176,9 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   } else {
     absl::StrAppendFormat(&s, "  %d sessions, window %d in flight", r.sessions_opened, o.window);
   }
-  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels, %d pollers\n",
+  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels, %d pollers%s\n",
                         o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels,
-                        o.pollers);
+                        o.pollers, o.read_with_write ? ", reads armed with writes" : "");
   absl::StrAppendFormat(&s, "  warm-up %.1f s, measured window %.1f s, load average %.2f -> %.2f\n",
                         r.warmup_used_s, r.measured_window_s, r.loadavg_start, r.loadavg_end);
   absl::StrAppendFormat(&s, "  throughput: offered %.0f frames/s, achieved %.0f frames/s (OK replies)\n",
@@ -303,6 +303,14 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                   FormatCpuList(r.loadgen_cpus), this_label,
                                   FormatCpuList(baseline.loadgen_cpus), baseline_label));
   }
+  if (r.options.read_with_write != baseline.options.read_with_write) {
+    // One segment per frame against two: ~10 us of server CPU per frame here
+    // (docs/performance.md, session 20).
+    const std::string& with = r.options.read_with_write ? this_label : baseline_label;
+    const std::string& at_once = r.options.read_with_write ? baseline_label : this_label;
+    out.push_back(absl::StrFormat(
+        "the generator armed its reads with its writes for %s and at once for %s", with, at_once));
+  }
   const HostProbeSummary& a = r.host_probe;
   const HostProbeSummary& b = baseline.host_probe;
   if (a.ran && b.ran && a.work_us_p50 > 0 && b.work_us_p50 > 0 &&
@@ -364,6 +372,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"drain_s", o.drain_s},
                   {"channels", o.channels},
                   {"pollers", o.pollers},
+                  {"read_with_write", o.read_with_write},
                   {"seed", o.seed},
                   {"noise_px", o.noise_px},
                   {"joints", o.all_joints ? "all" : "fl11"},
@@ -460,6 +469,7 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
     r.options.mode = j.at("options").value("mode", std::string("open")) == "closed"
                          ? Mode::kClosedLoop
                          : Mode::kOpenLoop;
+    r.options.read_with_write = j.at("options").value("read_with_write", false);
     r.server_mode = j.value("server_mode", std::string());
     r.achieved_fps = j.at("achieved_fps").get<double>();
     r.offered_fps = j.value("offered_fps", 0.0);

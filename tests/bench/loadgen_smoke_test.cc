@@ -259,6 +259,32 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
   EXPECT_NE(with_ratio.find("throughput 1.000x"), std::string::npos) << with_ratio;
 }
 
+// With reads armed only with writes, every frame is still answered as it
+// comes, in both loops, and every stream still finishes when the run ends: a
+// read left unarmed would hold the replies back, or strand the server's end
+// of the stream.
+TEST(LoadgenSmokeTest, ReadsArmedWithWritesLoseNoReply) {
+  SpawnedServer echo({"--echo"});
+  ASSERT_GT(echo.port(), 0);
+  for (const Mode mode : {Mode::kOpenLoop, Mode::kClosedLoop}) {
+    LoadgenOptions o = Smoke(echo);
+    o.mode = mode;
+    o.warmup_until_calibrated = false;
+    o.read_with_write = true;
+    o.label = "echo";
+    auto r = RunLoad(o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->total_errors, 0);
+    EXPECT_GT(r->frames_sent, 0);
+    EXPECT_EQ(r->frames_answered, r->frames_sent);
+    EXPECT_EQ(r->frames_unanswered_at_end, 0);
+    // Replies read as they come, not held back until the half-close arms
+    // the read: an echo on loopback answers in well under a millisecond.
+    EXPECT_LT(r->rtt.p50_ms, 100);
+    EXPECT_NE(HumanSummary(*r).find("reads armed with writes"), std::string::npos);
+  }
+}
+
 // Every thread of this process and the CPUs it may run on, from /proc.
 std::vector<std::pair<std::string, std::string>> ThreadCpus() {
   std::vector<std::pair<std::string, std::string>> out;
@@ -392,6 +418,25 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   EXPECT_EQ(placed[0], "the generator ran on CPU 1 for service and on CPU 0-1 for echo");
   anywhere.loadgen_cpus = {1};
   EXPECT_TRUE(ComparabilityCautions(confined, anywhere).empty());
+  // The generator arming its reads with its writes in one window only; its
+  // JSON reads back.
+  LoadReport with_writes = QuietWindow("service");
+  with_writes.options.read_with_write = true;
+  for (const bool service_first : {true, false}) {
+    const std::vector<std::string> armed =
+        service_first ? ComparabilityCautions(with_writes, QuietWindow("echo"))
+                      : ComparabilityCautions(QuietWindow("echo"), with_writes);
+    ASSERT_EQ(armed.size(), 1u) << absl::StrJoin(armed, "; ");
+    EXPECT_EQ(armed[0],
+              "the generator armed its reads with its writes for service and at once for echo");
+  }
+  auto with_writes_back = ParseReportJson(ReportJson(with_writes), "service.json");
+  ASSERT_TRUE(with_writes_back.ok()) << with_writes_back.status();
+  EXPECT_TRUE(with_writes_back->options.read_with_write);
+  EXPECT_EQ(ComparabilityCautions(*with_writes_back, QuietWindow("echo")).size(), 1u);
+  LoadReport echo_with_writes = QuietWindow("echo");
+  echo_with_writes.options.read_with_write = true;
+  EXPECT_TRUE(ComparabilityCautions(with_writes, echo_with_writes).empty());
   // Run HA's service window: the probe's work unit interrupted in more than
   // 1 % of its wake-ups. Twice the other's p99, or a few us, is no caution.
   LoadReport interrupted = QuietWindow("service");
