@@ -298,7 +298,7 @@ class SessionStream {
           break;
         }
         OnReplyLocked();
-        if (run_->options.read_with_write && inflight_.empty() && !finishing_) {
+        if (run_->options.read_with_write && inflight_.empty() && !finishing_ && !write_failed_) {
           read_deferred_ = true;  // armed with the next write
         } else {
           StartReadLocked();
