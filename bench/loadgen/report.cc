@@ -304,7 +304,7 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                   FormatCpuList(baseline.loadgen_cpus), baseline_label));
   }
   if (r.options.read_with_write != baseline.options.read_with_write) {
-    // One segment per frame against two: ~10 us of server CPU per frame here
+    // One segment per frame against two: 6-10 us of server CPU per frame here
     // (docs/performance.md, session 20).
     const std::string& with = r.options.read_with_write ? this_label : baseline_label;
     const std::string& at_once = r.options.read_with_write ? baseline_label : this_label;
