@@ -311,11 +311,7 @@ class SessionStream {
           // The stream is broken; Finish reports why.
           write_failed_ = true;
           unsent_.clear();
-          if (read_deferred_) {
-            // The read fails at once and finishes the call.
-            read_deferred_ = false;
-            StartReadLocked();
-          }
+          ArmDeferredReadLocked();  // the read fails at once and finishes the call
           break;
         }
         PumpLocked();
@@ -392,6 +388,13 @@ class SessionStream {
     rw_->Read(&read_msg_, &read_tag_);
   }
 
+  // The read LoadgenOptions::read_with_write held back, if any.
+  void ArmDeferredReadLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (!read_deferred_) return;
+    read_deferred_ = false;
+    StartReadLocked();
+  }
+
   void FinishCallLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     if (finish_started_) return;
     finish_started_ = true;
@@ -408,10 +411,7 @@ class SessionStream {
       writes_done_ = true;  // nothing may be written after WritesDone
       ++pending_ops_;
       rw_->WritesDone(&writes_done_tag_);
-      if (read_deferred_) {
-        read_deferred_ = false;
-        StartReadLocked();
-      }
+      ArmDeferredReadLocked();
       return;
     }
     const Queued q = unsent_.front();
@@ -449,10 +449,7 @@ class SessionStream {
     }
     ++pending_ops_;
     rw_->Write(write_msg_, &write_tag_);
-    if (read_deferred_) {
-      read_deferred_ = false;
-      StartReadLocked();
-    }
+    ArmDeferredReadLocked();
   }
 
   void OnReplyLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
