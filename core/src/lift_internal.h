@@ -51,15 +51,19 @@ struct SmallCholesky {
   // Factorises a symmetric matrix (lower triangle read); false unless it is
   // numerically positive definite.
   bool Factor(const Eigen::Matrix<double, N, N>& a) {
+#pragma GCC unroll 8
     for (int j = 0; j < N; ++j) {
       double d = a(j, j);
+#pragma GCC unroll 8
       for (int k = 0; k < j; ++k) d -= l(j, k) * l(j, k);
       if (!(d > 0)) return false;
       const double root = std::sqrt(d);
       l(j, j) = root;
       inv_diag[j] = 1.0 / root;
+#pragma GCC unroll 8
       for (int i = j + 1; i < N; ++i) {
         double v = a(i, j);
+#pragma GCC unroll 8
         for (int k = 0; k < j; ++k) v -= l(i, k) * l(j, k);
         l(i, j) = v * inv_diag[j];
       }
@@ -69,9 +73,12 @@ struct SmallCholesky {
   // b <- L^-1 b, column by column.
   template <int M>
   void SolveLower(Eigen::Matrix<double, N, M>* b) const {
+#pragma GCC unroll 8
     for (int c = 0; c < M; ++c) {
+#pragma GCC unroll 8
       for (int i = 0; i < N; ++i) {
         double v = (*b)(i, c);
+#pragma GCC unroll 8
         for (int k = 0; k < i; ++k) v -= l(i, k) * (*b)(k, c);
         (*b)(i, c) = v * inv_diag[i];
       }
@@ -79,8 +86,10 @@ struct SmallCholesky {
   }
   // b <- L^-T b.
   void SolveUpper(Eigen::Matrix<double, N, 1>* b) const {
+#pragma GCC unroll 8
     for (int i = N - 1; i >= 0; --i) {
       double v = (*b)(i);
+#pragma GCC unroll 8
       for (int k = i + 1; k < N; ++k) v -= l(k, i) * (*b)(k);
       (*b)(i) = v * inv_diag[i];
     }

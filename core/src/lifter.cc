@@ -900,14 +900,21 @@ class FrameSolver {
     internal::SmallCholesky<4> chol[kNumFingers];
     Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
     Eigen::Vector4d y[kNumFingers];                  // L^-1 g_b
+    // The five factorisations first: they are independent chains of
+    // square roots and divisions, which the processor overlaps only when
+    // no other work stands between them.
+    bool positive = true;
     for (int f = 0; f < kNumFingers; ++f) {
-      const int o = ChainParams(f);
       Eigen::Matrix4d hbb = a.chain[f];
       damp(&hbb);
-      if (!chol[f].Factor(hbb)) {
-        x.setConstant(std::numeric_limits<double>::quiet_NaN());
-        return x;
-      }
+      positive &= chol[f].Factor(hbb);
+    }
+    if (!positive) {
+      x.setConstant(std::numeric_limits<double>::quiet_NaN());
+      return x;
+    }
+    for (int f = 0; f < kNumFingers; ++f) {
+      const int o = ChainParams(f);
       x_bg[f] = a.coupling[f];
       chol[f].SolveLower<kG>(&x_bg[f]);
       y[f] = a.g.segment<4>(o);
