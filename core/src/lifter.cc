@@ -73,14 +73,22 @@ struct Observations {
 struct Projector {
   double fx, fy, cx, cy;
   Eigen::Vector2d Residual(const Eigen::Vector3d& q, const Eigen::Vector2d& px) const {
-    const double z = std::max(q.z(), kMinDepth);
-    return {fx * q.x() / z + cx - px.x(), fy * q.y() / z + cy - px.y()};
+    const double inv_z = 1.0 / std::max(q.z(), kMinDepth);
+    return {fx * q.x() * inv_z + cx - px.x(), fy * q.y() * inv_z + cy - px.y()};
   }
   Eigen::Matrix<double, 2, 3> Jacobian(const Eigen::Vector3d& q) const {
-    const double z = std::max(q.z(), kMinDepth);
+    const double inv_z = 1.0 / std::max(q.z(), kMinDepth);
     Eigen::Matrix<double, 2, 3> j;
-    j << fx / z, 0, -fx * q.x() / (z * z), 0, fy / z, -fy * q.y() / (z * z);
+    j << fx * inv_z, 0, -fx * q.x() * inv_z * inv_z, 0, fy * inv_z, -fy * q.y() * inv_z * inv_z;
     return j;
+  }
+  // Both, with the one division they share.
+  void ResidualAndJacobian(const Eigen::Vector3d& q, const Eigen::Vector2d& px,
+                           Eigen::Vector2d* residual, Eigen::Matrix<double, 2, 3>* jacobian) const {
+    const double inv_z = 1.0 / std::max(q.z(), kMinDepth);
+    const double u = q.x() * inv_z, v = q.y() * inv_z;
+    *residual = {fx * u + cx - px.x(), fy * v + cy - px.y()};
+    *jacobian << fx * inv_z, 0, -fx * u * inv_z, 0, fy * inv_z, -fy * v * inv_z;
   }
 };
 
@@ -143,7 +151,8 @@ class FrameSolver {
         obs_(obs),
         previous_(previous),
         model_{&obs, &proj, options.use_all_joints},
-        prior_w_(options.prior_px * options.prior_px) {
+        prior_w_(options.prior_px * options.prior_px),
+        fit_mask_(obs.mask & (options.use_all_joints ? kAllJointsMask : RequiredJointsMask())) {
     palm_centroid_.setZero();
     for (const Eigen::Vector3d& p : palm_.points) palm_centroid_ += p / 5.0;
   }
@@ -533,8 +542,9 @@ class FrameSolver {
         const int jn = joints[i];
         const Eigen::Vector3d rp = r * *pts[i];
         const Eigen::Vector3d q = rp + o;
-        const Eigen::Vector2d res = proj_.Residual(q, obs_.px[jn]);
-        const Eigen::Matrix<double, 2, 3> jq = proj_.Jacobian(q);
+        Eigen::Vector2d res;
+        Eigen::Matrix<double, 2, 3> jq;
+        proj_.ResidualAndJacobian(q, obs_.px[jn], &res, &jq);
         Eigen::Matrix<double, 2, 6> j;
         j.leftCols<3>() = -jq * Skew(rp);
         j.rightCols<3>() = jq;
@@ -822,13 +832,7 @@ class FrameSolver {
     return reproj + prior_w_ * prior + TiltResidual(pose.hand_rotation, pose.wrist).squaredNorm();
   }
 
-  bool JointInFit(int j) const {
-    if (!obs_.Has(j)) return false;
-    for (int r : kRequiredJoints) {
-      if (r == j) return true;
-    }
-    return options_.use_all_joints;
-  }
+  bool JointInFit(int j) const { return (fit_mask_ >> j) & 1u; }
 
   // The joint problem's normal equations, kept in the block-arrow form
   // SolveBlockArrow uses: the 8 hand-wide parameters (palm 0..5, thumb
@@ -837,7 +841,9 @@ class FrameSolver {
   struct ArrowSystem {
     Eigen::Matrix<double, kHandParams, kHandParams> hand;         // H_GG
     Eigen::Matrix4d chain[kNumFingers];                           // H_bb
-    Eigen::Matrix<double, 4, kHandParams> coupling[kNumFingers];  // H_bG
+    // H_Gb, stored so that SolveBlockArrow's eliminations run along its
+    // contiguous columns.
+    Eigen::Matrix<double, kHandParams, 4> coupling[kNumFingers];
     Eigen::Matrix<double, kJointParams, 1> g;
   };
 
@@ -859,7 +865,7 @@ class FrameSolver {
       a->hand.row(k).setZero();
       a->hand.col(k).setZero();
       a->hand(k, k) = 1;
-      for (int f = 0; f < kNumFingers; ++f) a->coupling[f].col(k).setZero();
+      for (int f = 0; f < kNumFingers; ++f) a->coupling[f].row(k).setZero();
       a->g(k) = 0;
     }
     for (int f = 0; f < kNumFingers; ++f) {
@@ -868,7 +874,7 @@ class FrameSolver {
         a->chain[f].row(i).setZero();
         a->chain[f].col(i).setZero();
         a->chain[f](i, i) = 1;
-        a->coupling[f].row(i).setZero();
+        a->coupling[f].col(i).setZero();
         a->g(o + i) = 0;
       };
       if (outward(o, pose.gamma[f], l.gamma_min, l.gamma_max)) freeze(0);
@@ -898,7 +904,7 @@ class FrameSolver {
     damp(&schur);
     Eigen::Matrix<double, kG, 1> rhs = a.g.head<kG>();
     internal::SmallCholesky<4> chol[kNumFingers];
-    Eigen::Matrix<double, 4, kG> x_bg[kNumFingers];  // L^-1 H_bG
+    Eigen::Matrix<double, kG, 4> x_gb[kNumFingers];  // H_Gb L^-T
     Eigen::Vector4d y[kNumFingers];                  // L^-1 g_b
     // The five factorisations first: they are independent chains of
     // square roots and divisions, which the processor overlaps only when
@@ -914,13 +920,21 @@ class FrameSolver {
       return x;
     }
     for (int f = 0; f < kNumFingers; ++f) {
-      const int o = ChainParams(f);
-      x_bg[f] = a.coupling[f];
-      chol[f].SolveLower<kG>(&x_bg[f]);
-      y[f] = a.g.segment<4>(o);
-      chol[f].SolveLower<1>(&y[f]);
-      schur.triangularView<Eigen::Lower>() -= x_bg[f].transpose().lazyProduct(x_bg[f]);
-      rhs -= x_bg[f].transpose().lazyProduct(y[f]);
+      const internal::SmallCholesky<4>& c = chol[f];
+      // X^T = H_Gb L^-T, a column at a time (the forward substitution of
+      // L X = H_bG, transposed so that each step is one 8-vector).
+      Eigen::Matrix<double, kG, 4>& xt = x_gb[f];
+      const Eigen::Matrix<double, kG, 4>& hgb = a.coupling[f];
+      xt.col(0) = hgb.col(0) * c.inv_diag[0];
+      xt.col(1) = (hgb.col(1) - c.l(1, 0) * xt.col(0)) * c.inv_diag[1];
+      xt.col(2) = (hgb.col(2) - c.l(2, 0) * xt.col(0) - c.l(2, 1) * xt.col(1)) * c.inv_diag[2];
+      xt.col(3) =
+          (hgb.col(3) - c.l(3, 0) * xt.col(0) - c.l(3, 1) * xt.col(1) - c.l(3, 2) * xt.col(2)) *
+          c.inv_diag[3];
+      y[f] = a.g.segment<4>(ChainParams(f));
+      c.SolveLower<1>(&y[f]);
+      schur.triangularView<Eigen::Lower>() -= xt.lazyProduct(xt.transpose());
+      rhs -= xt.lazyProduct(y[f]);
     }
     internal::SmallCholesky<kG> schur_chol;
     if (!schur_chol.Factor(schur)) {
@@ -931,7 +945,7 @@ class FrameSolver {
     x.head<kG>() = x_g;
     for (int f = 0; f < kNumFingers; ++f) {
       // H_bb x_b = -(g_b + H_bG x_G)  =>  x_b = -L^-T (y + X x_G).
-      Eigen::Vector4d t = y[f] + x_bg[f].lazyProduct(x_g);
+      Eigen::Vector4d t = y[f] + x_gb[f].transpose().lazyProduct(x_g);
       chol[f].SolveUpper(&t);
       x.segment<4>(ChainParams(f)) = -t;
     }
@@ -1043,8 +1057,11 @@ class FrameSolver {
           continue;
         }
         const double sw = sqrt_w[j];
-        const Eigen::Matrix<double, 2, 3> jq = sw * proj_.Jacobian(q[j]);
-        res.segment<2>(2 * j) = sw * proj_.Residual(q[j], obs_.px[j]);
+        Eigen::Vector2d r;
+        Eigen::Matrix<double, 2, 3> jq;
+        proj_.ResidualAndJacobian(q[j], obs_.px[j], &r, &jq);
+        jq *= sw;
+        res.segment<2>(2 * j) = sw * r;
         rows.leftCols<3>() = -jq * Skew(q[j] - pose.wrist);
         rows.middleCols<3>(3) = jq;
         const int finger = FingerOfJoint(j);
@@ -1077,7 +1094,7 @@ class FrameSolver {
         const int r0 = 2 * (BaseJoint(f) + 1);
         const auto g_rows = jg.middleRows<6>(r0);
         sys.chain[f].noalias() = jb[f].transpose().lazyProduct(jb[f]);
-        sys.coupling[f].noalias() = jb[f].transpose().lazyProduct(g_rows);
+        sys.coupling[f].noalias() = g_rows.transpose().lazyProduct(jb[f]);
         sys.g.segment<4>(ChainParams(f)).noalias() =
             jb[f].transpose().lazyProduct(res.segment<6>(r0));
       }
@@ -1254,6 +1271,9 @@ class FrameSolver {
   Eigen::Vector3d palm_centroid_;
   double tilt_w_ = 0;  // tilt_prior times the noise estimated for this frame
   double noise_px_ = 0;  // that estimate, pixels
+  // The observed joints the fit uses: the required ones, and the others
+  // when LiftOptions::use_all_joints.
+  JointMask fit_mask_;
 };
 
 }  // namespace
