@@ -7,12 +7,19 @@
 # service / echo for throughput and latency. Servers listen on 127.0.0.1 only
 # (ephemeral ports) with a memory store; every step is bounded in time.
 #
-# Usage: scripts/loadtest.sh [--scenario open|closed|all] [--quick] [--out DIR]
+# Usage: scripts/loadtest.sh [--scenario open|closed|all] [--quick] [--pairs N]
+#            [--out DIR]
 #   open    200 sessions x 60 Hz, open loop, 60 s measured after every session
 #           has calibrated (acceptance 1: 0 errors, p99 <= 1.5 x echo p99)
 #   closed  256 sessions, closed loop, 1 frame in flight each, 30 s measured
 #           (acceptance 2: service frames/s >= 0.6 x echo frames/s)
 #   --quick  10 s windows (a check of the script, not a measurement)
+#   --pairs N  N echo/service pairs of each scenario, the scenarios taken in
+#           turn (open 1, closed 1, open 2, ...), and a last line per scenario
+#           with the median ratio, its range and how many pairs met the
+#           acceptance: one pair's ratio moves with the machine between its two
+#           windows (docs/performance.md), N of them show how far. Reports are
+#           NAME-K-{echo,service}.* for K = 1..N; with N = 1 (the default) NAME-*.
 # Environment: HANDLIFT_BUILD_DIR (default <repo>/build) holds
 #   server/handlift-server and bench/handlift-loadgen; LOADTEST_OPEN_SESSIONS,
 #   LOADTEST_RATE, LOADTEST_OPEN_DURATION, LOADTEST_CLOSED_SESSIONS,
@@ -39,17 +46,20 @@ server_bin=$build/server/handlift-server
 loadgen_bin=$build/bench/handlift-loadgen
 scenario=all
 quick=0
+pairs=1
 out=$root/loadtest-out
 while (($#)); do
   case "$1" in
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
+    --pairs) pairs=${2:?}; shift 2 ;;
     --out) out=${2:?}; shift 2 ;;
     -h|--help) sed -n '2,/^set -euo pipefail/{/^#/p}' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
 done
 case "$scenario" in open|closed|all) ;; *) echo "loadtest: --scenario open|closed|all" >&2; exit 2 ;; esac
+[[ $pairs =~ ^[1-9][0-9]*$ ]] || { echo "loadtest: --pairs must be a positive integer, got '$pairs'" >&2; exit 2; }
 for b in "$server_bin" "$loadgen_bin"; do
   [ -x "$b" ] || { echo "loadtest: $b not built (cmake --build $build --target handlift-server handlift-loadgen)" >&2; exit 1; }
 done
@@ -151,21 +161,30 @@ run_pair() {
   stop_server
 }
 
-if [ "$scenario" = open ] || [ "$scenario" = all ]; then
-  run_pair open --mode open --sessions "$open_sessions" --rate "$rate" \
-    --duration "$open_duration" --warmup 5
-fi
-if [ "$scenario" = closed ] || [ "$scenario" = all ]; then
-  run_pair closed --mode closed --sessions "$closed_sessions" --window "$window" \
-    --duration "$closed_duration" --warmup 5
-fi
+# The reports' names: NAME with one pair, NAME-1 .. NAME-N with more.
+pair_names() {
+  local name=$1
+  if ((pairs == 1)); then echo "$name"; else seq -f "$name-%g" 1 "$pairs"; fi
+}
+for k in $(seq 1 "$pairs"); do
+  suffix=""
+  ((pairs == 1)) || suffix="-$k"
+  if [ "$scenario" = open ] || [ "$scenario" = all ]; then
+    run_pair "open$suffix" --mode open --sessions "$open_sessions" --rate "$rate" \
+      --duration "$open_duration" --warmup 5
+  fi
+  if [ "$scenario" = closed ] || [ "$scenario" = all ]; then
+    run_pair "closed$suffix" --mode closed --sessions "$closed_sessions" --window "$window" \
+      --duration "$closed_duration" --warmup 5
+  fi
+done
 
 echo
 echo "== service / echo, same run (reports in $out)"
-for name in open closed; do
+for name in $(pair_names open) $(pair_names closed); do
   f=$out/$name-service.json
   [ -f "$f" ] || continue
-  [ "$scenario" = all ] || [ "$scenario" = "$name" ] || continue
+  [ "$scenario" = all ] || [ "$scenario" = "${name%%-*}" ] || continue
   if command -v python3 >/dev/null; then
     python3 - "$f" "$name" <<'EOF'
 import json, sys
@@ -199,3 +218,33 @@ EOF
     grep -h "vs echo" "$out/$name-service.txt" || true
   fi
 done
+
+# Over the pairs: the median ratio and how many pairs met the acceptance
+# (open: 0 errors and p99 <= 1.5 x echo; closed: frames/s >= 0.6 x echo).
+if ((pairs > 1)) && command -v python3 >/dev/null; then
+  echo
+  echo "== over $pairs pairs"
+  for scen in open closed; do
+    [ "$scenario" = all ] || [ "$scenario" = "$scen" ] || continue
+    files=()
+    for name in $(pair_names "$scen"); do
+      [ -f "$out/$name-service.json" ] && files+=("$out/$name-service.json")
+    done
+    ((${#files[@]})) || continue
+    python3 - "$scen" "${files[@]}" <<'EOF'
+import json, statistics, sys
+scen, files = sys.argv[1], sys.argv[2:]
+reports = [json.load(open(f)) for f in files]
+if scen == "open":
+    key, label, limit = "rtt_p99_ratio", "p99 service / echo", lambda x: x <= 1.5
+else:
+    key, label, limit = "throughput_ratio", "frames/s service / echo", lambda x: x >= 0.6
+xs = [r["vs_baseline"][key] for r in reports]
+met = [r["total_errors"] == 0 and limit(x) for r, x in zip(reports, xs)]
+cautioned = [bool(r["vs_baseline"].get("cautions")) for r in reports]
+print(f"{scen:6s} {label}: median x{statistics.median(xs):.3f}, range x{min(xs):.3f}-x{max(xs):.3f} "
+      f"({', '.join(f'x{x:.3f}' for x in xs)}); acceptance met in {sum(met)} of {len(xs)} pairs, "
+      f"{sum(m and not c for m, c in zip(met, cautioned))} of them without a caution")
+EOF
+  done
+fi
