@@ -54,7 +54,8 @@ void CheckSolves() {
         for (int k = 0; k <= j; ++k) s += chol.l(i, k) * chol.l(j, k);
         EXPECT_NEAR(s, m[i][j], 1e-12 * (1 + std::abs(m[i][j])));
       }
-    // L^-1 on a block of columns, as the Schur complement uses it.
+    // L^-1 on a block of columns (the block-arrow solve eliminates its
+    // coupling block along rows instead, in lifter.cc, where it is faster).
     Eigen::Matrix<double, N, 2> cols, y;
     for (int i = 0; i < N; ++i) cols(i, 0) = normal(rng), cols(i, 1) = normal(rng);
     y = cols;
