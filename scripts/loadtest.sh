@@ -161,20 +161,17 @@ run_pair() {
   stop_server
 }
 
-# The reports' names: NAME with one pair, NAME-1 .. NAME-N with more.
-pair_names() {
-  local name=$1
-  if ((pairs == 1)); then echo "$name"; else seq -f "$name-%g" 1 "$pairs"; fi
-}
+# The reports' name for pair K of scenario NAME: NAME with one pair,
+# NAME-K with more; pair_names NAME lists them all.
+pair_name() { if ((pairs == 1)); then echo "$1"; else echo "$1-$2"; fi; }
+pair_names() { for k in $(seq 1 "$pairs"); do pair_name "$1" "$k"; done; }
 for k in $(seq 1 "$pairs"); do
-  suffix=""
-  ((pairs == 1)) || suffix="-$k"
   if [ "$scenario" = open ] || [ "$scenario" = all ]; then
-    run_pair "open$suffix" --mode open --sessions "$open_sessions" --rate "$rate" \
+    run_pair "$(pair_name open "$k")" --mode open --sessions "$open_sessions" --rate "$rate" \
       --duration "$open_duration" --warmup 5
   fi
   if [ "$scenario" = closed ] || [ "$scenario" = all ]; then
-    run_pair "closed$suffix" --mode closed --sessions "$closed_sessions" --window "$window" \
+    run_pair "$(pair_name closed "$k")" --mode closed --sessions "$closed_sessions" --window "$window" \
       --duration "$closed_duration" --warmup 5
   fi
 done
