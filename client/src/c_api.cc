@@ -266,7 +266,7 @@ hl_status hl_session_open(hl_client* client, const hl_session_config* c, hl_sess
       const hl_pose_callback cb = c->on_pose;
       void* const user_data = c->user_data;
       opts.on_pose = [cb, user_data](const Pose& pose) {
-        // 1 KiB on the reader thread's stack; a pose per call, no allocation.
+        // 1 KiB on the callback thread's stack; a pose per call, no allocation.
         hl_pose out;
         PoseToC(pose, &out);
         cb(user_data, &out);

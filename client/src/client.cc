@@ -1,9 +1,15 @@
 // Client and Session. A session runs one supervisor thread that owns the
-// stream: it attaches (a FrameIn carrying only `attach`), writes frames taken
-// from the newest-frame-wins slot, and on a broken stream waits out the
-// backoff and attaches again with the resume token. Each stream attempt has a
-// reader thread that turns PoseOuts into Poses. Send() only touches the
-// slot, so the app's thread never waits on the network.
+// stream's lifetime: it attaches (a FrameIn carrying only `attach`), and on a
+// broken stream waits out the backoff and attaches again with the resume
+// token. The stream itself is a callback reactor. Send() starts the write of
+// its frame when none is outstanding (else the frame waits in the
+// newest-frame-wins slot for the write before it to finish), so the app's
+// thread never waits on the network and no thread is woken per frame. The
+// read for a frame's answer is started right after the frame's write, from
+// the same thread, and not re-armed once every frame written has been
+// answered: gRPC sends a stream's flow-control update when a read is started,
+// and armed with the write the update leaves in the frame's segment instead
+// of one of its own (docs/client.md).
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
@@ -20,7 +26,6 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "handlift/client/client.h"
 #include "handlift/v1/handlift.grpc.pb.h"
-#include "latest_slot.h"
 #include "rtt_stats.h"
 
 namespace handlift::client {
@@ -32,6 +37,15 @@ using SteadyClock = std::chrono::steady_clock;
 // Replies to frames the server dropped never come; keep the RTT bookkeeping
 // bounded even against a server that stops answering.
 constexpr size_t kMaxInflight = 4096;
+
+// A read held back because every frame written was answered is started anyway
+// once the stream has been idle this long (checked as often), so that a
+// stream the server ends, or a cut connection, is noticed by an app that has
+// stopped sending. An app streaming at 5 Hz or faster never waits this long.
+constexpr std::chrono::milliseconds kIdleReadAfter{100};
+
+// The session whose on_pose callback this thread is running, if any.
+thread_local const void* delivering_session = nullptr;
 
 }  // namespace
 
@@ -109,13 +123,14 @@ class SessionImpl final : public Session {
     internal::Pending p;
     internal::FrameToProto(frame, &p.msg);
     p.sent = SteadyClock::now();
-    // Sequence numbers must reach the slot in order, even from two threads.
-    std::lock_guard<std::mutex> lock(send_mu_);
+    std::lock_guard<std::mutex> lock(mu_);
     const uint64_t seq = next_seq_++;
     p.msg.set_seq(seq);
     p.seq = seq;
-    slot_.Put(std::move(p));
-    frames_sent_.fetch_add(1, std::memory_order_relaxed);
+    if (slot_.has_value()) ++slot_drops_;
+    slot_ = std::move(p);
+    ++frames_sent_;
+    if (stream_ != nullptr) PumpLocked(stream_);
     return seq;
   }
 
@@ -140,8 +155,8 @@ class SessionImpl final : public Session {
   SessionStats GetStats() const override {
     std::lock_guard<std::mutex> lock(mu_);
     SessionStats s = stats_;
-    s.frames_sent = frames_sent_.load(std::memory_order_relaxed);
-    s.frames_dropped_local = slot_.drops();
+    s.frames_sent = frames_sent_;
+    s.frames_dropped_local = slot_drops_;
     return s;
   }
 
@@ -160,32 +175,25 @@ class SessionImpl final : public Session {
   const SessionInfo& open_info() const override { return info_; }
 
   grpc::Status Close() override {
+    // Close() joins the supervisor, which waits for the stream's reactions,
+    // one of which is running the callback.
+    if (delivering_session == this) {
+      return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                          "Session::Close() called from the on_pose callback");
+    }
     {
       std::unique_lock<std::mutex> lock(mu_);
-      if (std::this_thread::get_id() == reader_thread_) {
-        return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
-                            "Session::Close() called from the on_pose callback");
-      }
       if (close_started_) {
         cv_.wait(lock, [this] { return close_done_; });
         return close_status_;
       }
       close_started_ = true;
       closing_ = true;
+      stopped_.store(true, std::memory_order_release);
     }
-    stopped_.store(true, std::memory_order_release);
     cv_.notify_all();
-    slot_.Interrupt();
-    if (supervisor_.joinable()) {
-      // The supervisor drains within close_timeout on its own; a Write()
-      // stuck on flow control is cut off here.
-      std::unique_lock<std::mutex> lock(mu_);
-      const auto limit = std::chrono::system_clock::now() + options_.close_timeout +
-                         std::chrono::milliseconds(500);
-      if (!cv_.wait_until(lock, limit, [this] { return supervisor_done_; }) && stream_ctx_) {
-        stream_ctx_->TryCancel();
-      }
-    }
+    stream_cv_.notify_all();
+    // The supervisor drains the stream within close_timeout, then cancels it.
     if (supervisor_.joinable()) supervisor_.join();
 
     grpc::Status status;
@@ -219,7 +227,40 @@ class SessionImpl final : public Session {
   }
 
  private:
-  using Stream = grpc::ClientReaderWriter<v1::FrameIn, v1::PoseOut>;
+  // One stream attempt. Its fields are guarded by the session's mu_, and its
+  // operations are started under mu_: gRPC never runs a reaction inside a
+  // Start*() call (it schedules them), so that cannot deadlock. The
+  // supervisor holds the call open (AddHold) for as long as threads other
+  // than the reactions may start operations, i.e. until it sets `held` false.
+  class Stream final : public grpc::ClientBidiReactor<v1::FrameIn, v1::PoseOut> {
+   public:
+    explicit Stream(SessionImpl* session) : session_(session) {}
+
+    void OnWriteDone(bool ok) override { session_->OnWriteDone(this, ok); }
+    void OnWritesDoneDone(bool ok) override { session_->OnWriteDone(this, ok); }
+    void OnReadDone(bool ok) override { session_->OnReadDone(this, ok); }
+    void OnDone(const grpc::Status& status) override { session_->OnStreamDone(this, status); }
+
+    grpc::ClientContext ctx;
+    v1::FrameIn attach;
+    internal::Pending out;  // owned by the outstanding frame write
+    v1::PoseOut in;         // owned by the outstanding read
+    bool held = true;       // Start*() allowed: the supervisor's hold is on
+    bool writing = false;   // a write (the attach, a frame, the half-close) is outstanding
+    bool reading = false;   // a read is outstanding, or its pose is being delivered
+    bool attach_written = false, attach_acked = false;
+    bool draining = false;     // Close(): half-close, then read until the server ends
+    bool writes_done = false;  // the half-close was started
+    bool broken = false;       // a read or write failed: the call is over
+    bool done = false;         // OnDone ran; `status` is set
+    uint64_t last_written_seq = 0, last_answered_seq = 0;
+    bool read_deferred = false;  // not re-armed: every frame written was answered
+    SteadyClock::time_point read_deferred_since;
+    grpc::Status status;
+
+   private:
+    SessionImpl* const session_;
+  };
 
   bool PopLocked(Pose* pose) {
     if (queue_.empty()) return false;
@@ -283,11 +324,6 @@ class SessionImpl final : public Session {
         }
       }
     }
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      supervisor_done_ = true;
-    }
-    cv_.notify_all();
   }
 
   void Fail(const grpc::Status& status, bool session_lost) {
@@ -304,7 +340,7 @@ class SessionImpl final : public Session {
   // False if Close() interrupted the wait.
   bool SleepUnlessClosing(std::chrono::nanoseconds delay) {
     std::unique_lock<std::mutex> lock(mu_);
-    return !cv_.wait_for(lock, delay, [this] { return closing_; });
+    return !stream_cv_.wait_for(lock, delay, [this] { return closing_; });
   }
 
   grpc::Status Reopen() {
@@ -320,150 +356,198 @@ class SessionImpl final : public Session {
     return s;
   }
 
-  // One stream: attach, write frames until it breaks or Close(), drain.
+  // One stream: attach, stream until it breaks or Close(), drain, and return
+  // the call's status once gRPC is done with it.
   grpc::Status RunStream(int attempt) {
-    auto ctx = std::make_unique<grpc::ClientContext>();
-    v1::FrameIn attach;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (closing_) return grpc::Status::CANCELLED;
-      stream_ctx_ = ctx.get();
-      attach.mutable_attach()->set_session_id(session_id_);
-      attach.mutable_attach()->set_resume_token(resume_token_);
-      // Numbered, so that if this stream's predecessor's attach reaches the
-      // server after this one, the server keeps this one.
-      attach.mutable_attach()->set_stream_number(++streams_started_);
-      inflight_.clear();  // the old stream's answers are lost with it
-      if (state_ != SessionState::kClosed) {
-        state_ = attempt == 0 ? SessionState::kConnecting : SessionState::kReconnecting;
-      }
-    }
+    auto stream = std::make_unique<Stream>(this);
+    Stream* const r = stream.get();
+    std::unique_lock<std::mutex> lock(mu_);
+    if (closing_) return grpc::Status::CANCELLED;
+    r->attach.mutable_attach()->set_session_id(session_id_);
+    r->attach.mutable_attach()->set_resume_token(resume_token_);
+    // Numbered, so that if this stream's predecessor's attach reaches the
+    // server after this one, the server keeps this one.
+    r->attach.mutable_attach()->set_stream_number(++streams_started_);
     // seq 0 marks the attach acknowledgement: frames start at 1.
-    attach.set_seq(0);
-    std::unique_ptr<Stream> stream = conn_->stub->Stream(ctx.get());
+    r->attach.set_seq(0);
+    inflight_.clear();  // the old stream's answers are lost with it
+    if (state_ != SessionState::kClosed) {
+      state_ = attempt == 0 ? SessionState::kConnecting : SessionState::kReconnecting;
+    }
+    conn_->stub->async()->Stream(&r->ctx, r);
+    r->AddHold();
+    r->writing = true;
+    r->StartWrite(&r->attach);
+    // Armed even before the attach is acknowledged: a dead call's read fails
+    // at once, which ends it.
+    r->reading = true;
+    r->StartRead(&r->in);
+    r->StartCall();
+    stream_ = r;
 
-    bool reader_done = false;  // guarded by mu_
-    // The reader runs even if the attach cannot be written: it drains the
-    // dead call so that Finish() reports why it died.
-    std::thread reader([this, &stream, &reader_done] {
-      {
-        std::lock_guard<std::mutex> lock(mu_);
-        reader_thread_ = std::this_thread::get_id();
-      }
-      ReadLoop(stream.get());
-      {
-        std::lock_guard<std::mutex> lock(mu_);
-        reader_thread_ = std::thread::id();
-        reader_done = true;
-      }
-      cv_.notify_all();
-      slot_.Interrupt();  // wake the writer: this stream is over
-    });
-    if (stream->Write(attach)) WriteLoop(stream.get());
-
-    bool closing, done;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      closing = closing_;
-      done = reader_done;
-    }
-    if (closing && !done) {
-      // Clean close: the frame still waiting goes out, then half-close and
-      // let the server answer what it has (it finishes the stream with OK).
-      if (std::optional<internal::Pending> p = slot_.TryTake()) WriteFrame(stream.get(), &*p);
-      stream->WritesDone();
-      std::unique_lock<std::mutex> lock(mu_);
-      if (!cv_.wait_for(lock, options_.close_timeout, [&] { return reader_done; })) {
-        ctx->TryCancel();
+    while (!r->broken && !closing_) {
+      stream_cv_.wait_for(lock, kIdleReadAfter);
+      if (r->read_deferred && SteadyClock::now() - r->read_deferred_since >= kIdleReadAfter) {
+        ArmReadLocked(r);
       }
     }
-    reader.join();
-    grpc::Status status = stream->Finish();
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      stream_ctx_ = nullptr;
+    if (!r->broken) {
+      // Clean close: the frame still waiting goes out, then the half-close,
+      // and the server answers what it has (it finishes the stream with OK).
+      r->draining = true;
+      PumpLocked(r);
+      ArmReadLocked(r);
+      if (!stream_cv_.wait_for(lock, options_.close_timeout, [r] { return r->broken; })) {
+        r->ctx.TryCancel();
+      }
     }
-    // Re-arm the slot for the next stream. Close() sets closing_ before it
-    // interrupts, so a Close() racing with this is seen by the caller.
-    slot_.Resume();
-    return status;
+    // From here on only the reactions start operations (none, in fact): the
+    // call ends once they are done.
+    stream_ = nullptr;
+    r->held = false;
+    r->RemoveHold();
+    stream_cv_.wait(lock, [r] { return r->done; });
+    return r->status;
   }
 
-  void WriteLoop(Stream* stream) {
-    while (std::optional<internal::Pending> p = slot_.Take()) {
-      if (!WriteFrame(stream, &*p)) return;
-    }
-  }
-
-  bool WriteFrame(Stream* stream, internal::Pending* p) {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
+  // Starts writing the frame waiting in the slot, or the half-close when
+  // draining, if the stream can write now.
+  void PumpLocked(Stream* r) {
+    if (!r->held || r->writing || r->broken || r->writes_done || !r->attach_written) return;
+    if (slot_.has_value()) {
+      r->out = std::move(*slot_);
+      slot_.reset();
       if (inflight_.size() >= kMaxInflight) inflight_.pop_front();
-      inflight_.emplace_back(p->seq, p->sent);
+      inflight_.emplace_back(r->out.seq, r->out.sent);
+      r->last_written_seq = r->out.seq;
+      r->writing = true;
+      r->StartWrite(&r->out.msg);
+    } else if (r->draining) {
+      r->writing = r->writes_done = true;
+      r->StartWritesDone();
+    } else {
+      return;
     }
-    if (!stream->Write(p->msg)) return false;
-    std::lock_guard<std::mutex> lock(mu_);
-    CountWrittenLocked(p->seq);
-    return true;
+    // Right after the write, from the same thread: the read's flow-control
+    // update then goes out with the frame.
+    ArmReadLocked(r);
   }
 
-  // The server's answer to a frame can be read before the writer's Write()
-  // has returned, so whichever of the two comes first counts the frame as
-  // written: a caller who holds a frame's pose sees it in frames_written.
-  // One writer writes in seq order, so only the newest frame can be pending.
+  void ArmReadLocked(Stream* r) {
+    if (!r->held || r->reading || r->broken) return;
+    r->reading = true;
+    r->read_deferred = false;
+    r->StartRead(&r->in);
+  }
+
+  void OnWriteDone(Stream* r, bool ok) {
+    std::lock_guard<std::mutex> lock(mu_);
+    r->writing = false;
+    if (!ok) {
+      // The call is broken; its status says why. The frame is lost with it.
+      r->broken = true;
+      stream_cv_.notify_all();
+      return;
+    }
+    if (!r->attach_written) {
+      r->attach_written = true;
+    } else if (!r->writes_done) {
+      CountWrittenLocked(r->out.seq);
+    }
+    PumpLocked(r);
+  }
+
+  // The server's answer to a frame can be read before the write's
+  // completion has been reported, so whichever of the two comes first counts
+  // the frame as written: a caller who holds a frame's pose sees it in
+  // frames_written. Frames are written in seq order, one at a time, so only
+  // the newest frame can be pending.
   void CountWrittenLocked(uint64_t seq) {
     if (seq <= last_written_seq_) return;
     last_written_seq_ = seq;
     ++stats_.frames_written;
   }
 
-  void ReadLoop(Stream* stream) {
-    v1::PoseOut msg;
-    while (stream->Read(&msg)) {
-      const auto now = SteadyClock::now();
-      if (msg.seq() == 0) {
-        // The attach acknowledgement.
-        bool first;
-        {
-          std::lock_guard<std::mutex> lock(mu_);
-          attached_ = true;
-          first = streams_attached_++ == 0;
-          if (!first) ++stats_.reconnects;
-          if (state_ != SessionState::kClosed) state_ = SessionState::kStreaming;
-        }
-        cv_.notify_all();
-        continue;
-      }
-      Pose pose;
-      internal::PoseFromProto(msg, &pose);
+  void OnReadDone(Stream* r, bool ok) {
+    const auto now = SteadyClock::now();
+    if (!ok) {
+      std::lock_guard<std::mutex> lock(mu_);
+      r->reading = false;
+      r->broken = true;  // the server ended the stream, or it broke
+      stream_cv_.notify_all();
+      return;
+    }
+    if (r->in.seq() == 0) {
+      // The attach acknowledgement.
       {
         std::lock_guard<std::mutex> lock(mu_);
-        // Replies come in seq order; older entries were dropped by the server.
-        while (!inflight_.empty() && inflight_.front().first < pose.seq) inflight_.pop_front();
-        if (!inflight_.empty() && inflight_.front().first == pose.seq) {
-          pose.rtt =
-              std::chrono::duration_cast<std::chrono::nanoseconds>(now - inflight_.front().second);
-          inflight_.pop_front();
-          rtt_.Add(pose.rtt.count(),
-                   std::max<int64_t>(0, pose.server_send_time_ns - pose.server_receive_time_ns));
-        }
-        CountWrittenLocked(pose.seq);
-        ++stats_.poses_received;
-        if (!pose.ok()) ++stats_.poses_failed;
-        stats_.server_frames_dropped =
-            std::max(stats_.server_frames_dropped, pose.server_frames_dropped);
+        r->attach_acked = true;
+        attached_ = true;
+        if (streams_attached_++ > 0) ++stats_.reconnects;
+        if (state_ != SessionState::kClosed) state_ = SessionState::kStreaming;
+        ReadFinishedLocked(r, now);
       }
-      Deliver(std::move(pose));
+      cv_.notify_all();
+      return;
     }
+    // `r->in` belongs to this read until ReadFinishedLocked.
+    Pose pose;
+    internal::PoseFromProto(r->in, &pose);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      // Replies come in seq order; older entries were dropped by the server.
+      while (!inflight_.empty() && inflight_.front().first < pose.seq) inflight_.pop_front();
+      if (!inflight_.empty() && inflight_.front().first == pose.seq) {
+        pose.rtt =
+            std::chrono::duration_cast<std::chrono::nanoseconds>(now - inflight_.front().second);
+        inflight_.pop_front();
+        rtt_.Add(pose.rtt.count(),
+                 std::max<int64_t>(0, pose.server_send_time_ns - pose.server_receive_time_ns));
+      }
+      r->last_answered_seq = std::max(r->last_answered_seq, pose.seq);
+      CountWrittenLocked(pose.seq);
+      ++stats_.poses_received;
+      if (!pose.ok()) ++stats_.poses_failed;
+      stats_.server_frames_dropped =
+          std::max(stats_.server_frames_dropped, pose.server_frames_dropped);
+    }
+    // Delivered before the next read is started, so poses arrive in order
+    // and the callback is never run twice at once.
+    Deliver(std::move(pose));
+    std::lock_guard<std::mutex> lock(mu_);
+    ReadFinishedLocked(r, now);
+  }
+
+  // Re-arms the read if an answer is still owed (or the stream is
+  // draining); otherwise holds it back for the next write.
+  void ReadFinishedLocked(Stream* r, SteadyClock::time_point now) {
+    r->reading = false;
+    const bool owed = !r->attach_acked || r->last_written_seq > r->last_answered_seq;
+    if (owed || r->draining) {
+      ArmReadLocked(r);
+    } else {
+      r->read_deferred = true;
+      r->read_deferred_since = now;
+    }
+  }
+
+  void OnStreamDone(Stream* r, const grpc::Status& status) {
+    std::lock_guard<std::mutex> lock(mu_);
+    r->status = status;
+    r->done = true;
+    // Under the lock: the supervisor deletes the stream once it sees `done`.
+    stream_cv_.notify_all();
   }
 
   void Deliver(Pose pose) {
     if (options_.on_pose) {
-      // Exceptions must not unwind through gRPC's or our threads.
+      delivering_session = this;
+      // Exceptions must not unwind through gRPC's threads.
       try {
         options_.on_pose(pose);
       } catch (...) {
       }
+      delivering_session = nullptr;
       return;
     }
     {
@@ -482,14 +566,17 @@ class SessionImpl final : public Session {
   const v1::OpenSessionRequest open_request_;
   const SessionInfo info_;
 
-  std::mutex send_mu_;  // orders seq assignment with Put()
-  uint64_t next_seq_ = 1;
-  std::atomic<uint64_t> frames_sent_{0};
   std::atomic<bool> stopped_{false};  // Send() refuses frames
-  internal::LatestSlot<internal::Pending> slot_;
 
   mutable std::mutex mu_;
-  std::condition_variable cv_;
+  std::condition_variable cv_;         // the app's waits: poses, state
+  std::condition_variable stream_cv_;  // the supervisor's: stream events, Close()
+  uint64_t next_seq_ = 1;
+  uint64_t frames_sent_ = 0;
+  // The newest frame not yet written; a frame replaced here is a local drop.
+  std::optional<internal::Pending> slot_;
+  uint64_t slot_drops_ = 0;
+  Stream* stream_ = nullptr;  // the stream Send() may write to; owned by the supervisor
   std::string session_id_;
   std::string resume_token_;
   uint64_t streams_started_ = 0;
@@ -498,12 +585,9 @@ class SessionImpl final : public Session {
   bool closing_ = false;
   bool close_started_ = false, close_done_ = false;
   grpc::Status close_status_;
-  bool supervisor_done_ = false;
   bool session_lost_ = false;  // the server does not know session_id_
   bool attached_ = false;      // the current stream was acknowledged
   int streams_attached_ = 0;
-  grpc::ClientContext* stream_ctx_ = nullptr;
-  std::thread::id reader_thread_;
   std::deque<std::pair<uint64_t, SteadyClock::time_point>> inflight_;
   uint64_t last_written_seq_ = 0;  // the newest frame counted in frames_written
   std::deque<Pose> queue_;

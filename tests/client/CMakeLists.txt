@@ -19,10 +19,9 @@ target_compile_definitions(handlift_client_test_util PRIVATE ${HANDLIFT_CLIENT_T
                            HANDLIFT_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 set(HANDLIFT_CLIENT_SRC ${PROJECT_SOURCE_DIR}/client/src)
-handlift_add_test(client_latest_slot_test SOURCES latest_slot_test.cc LIBS handlift_client)
 handlift_add_test(client_rtt_stats_test SOURCES rtt_stats_test.cc LIBS handlift_client)
 handlift_add_test(client_backoff_test SOURCES backoff_test.cc LIBS handlift_client)
-foreach(t client_latest_slot_test client_rtt_stats_test client_backoff_test)
+foreach(t client_rtt_stats_test client_backoff_test)
   target_include_directories(${t} PRIVATE ${HANDLIFT_CLIENT_SRC})
 endforeach()
 handlift_add_test(client_c_api_test SOURCES c_api_test.cc LIBS handlift_client)

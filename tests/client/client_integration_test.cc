@@ -131,6 +131,33 @@ TEST_F(ClientIntegrationTest, LifecycleWithPolling) {
   EXPECT_EQ(session->Send(fixture_.frames[0]), 0u);
 }
 
+// The read for a frame's answer is armed with the frame's write, not kept
+// pending between frames (so that gRPC's flow-control update rides with the
+// frame); an answer must still be read as it comes, after an idle stretch
+// too, not when the session's idle read (after 100 ms) would pick it up.
+TEST_F(ClientIntegrationTest, AnswersAreReadAsTheyComeThoughReadsWaitForWrites) {
+  SPAWN_OR_SKIP(server);
+  std::unique_ptr<Client> client = Connect(server->target());
+  ASSERT_NE(client, nullptr);
+  std::unique_ptr<Session> session;
+  ASSERT_TRUE(client->OpenSession(TrackingOptions(), &session).ok());
+  std::vector<double> rtt_ms;
+  for (size_t i = 0; i < 40; ++i) {
+    // Pauses longer than the idle read's delay, and none.
+    if (i % 10 == 5) std::this_thread::sleep_for(250ms);
+    Pose pose;
+    ASSERT_TRUE(SendAndWait(session.get(), i, &pose)) << "frame " << i;
+    rtt_ms.push_back(std::chrono::duration<double, std::milli>(pose.rtt).count());
+  }
+  // An answer read as it comes takes well under 10 ms. One left for the idle read
+  // waits 100-200 ms, and without reads armed with writes every other one
+  // would (the idle read stays pending and serves the next frame).
+  const auto slow = std::count_if(rtt_ms.begin(), rtt_ms.end(), [](double ms) { return ms > 50; });
+  EXPECT_LE(slow, 4) << "of 40 answers took over 50 ms";
+  EXPECT_EQ(session->GetStats().poses_received, 40u);
+  EXPECT_TRUE(session->Close().ok());
+}
+
 TEST_F(ClientIntegrationTest, CallbackGetsEveryPoseInOrder) {
   SPAWN_OR_SKIP(server);
   std::unique_ptr<Client> client = Connect(server->target());

@@ -150,9 +150,11 @@ struct SessionOptions {
   // header needs no generated code). Empty = none.
   std::string profile_pb;
   CalibrationSettings calibration;
-  // Optional. Called for every pose, in seq order, on the session's reader
-  // thread; while set, poses do not go to the poll queue. It must return
-  // quickly and must not call Session::Close() (Send() is fine).
+  // Optional. Called for every pose, in seq order and never twice at once,
+  // on one of gRPC's callback threads; while set, poses do not go to the poll
+  // queue. It must return quickly (it holds up the session's next read and a
+  // thread gRPC shares among calls) and must not call Session::Close()
+  // (Send() is fine).
   std::function<void(const Pose&)> on_pose;
   // Poll queue bound; when full the oldest pose is discarded (counted).
   size_t poll_queue_capacity = 256;

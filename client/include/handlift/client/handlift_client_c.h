@@ -89,9 +89,10 @@ typedef struct hl_client_options {
   int32_t keepalive_ms;           /* 0 = off (default) */
 } hl_client_options;
 
-/* Called on the session's reader thread for every pose, in seq order. Must
- * return quickly and must not call hl_session_close/destroy on its session.
- * `pose` is valid only during the call. Unity/IL2CPP: prefer polling. */
+/* Called on one of gRPC's callback threads for every pose, in seq order and
+ * never twice at once. Must return quickly and must not call
+ * hl_session_close/destroy on its session. `pose` is valid only during the
+ * call. Unity/IL2CPP: prefer polling. */
 typedef void (*hl_pose_callback)(void* user_data, const struct hl_pose* pose);
 
 typedef struct hl_session_config {
