@@ -79,12 +79,14 @@ struct LoadgenOptions {
   // After a reply that leaves no frame unanswered, arm the stream's next
   // read only with its next write. gRPC 1.51 sends a stream's flow-control
   // update (WINDOW_UPDATE) as soon as a read is pending after a message was
-  // consumed; armed at once, as a reader loop does (and the client library's
-  // reader thread), it leaves in a segment of its own, which the server
-  // reads and wakes for separately. Armed with the write, it rides in the
-  // frame's segment. Off by default: the generator then loads the server
-  // as the client library does (docs/performance.md, session 20).
-  bool read_with_write = false;
+  // consumed; armed at once, as a reader loop does (and the client library
+  // did until session 22), it leaves in a segment of its own, which the
+  // server reads and wakes for separately. Armed with the write, it rides in
+  // the frame's segment. On by default since session 22, because the client
+  // library arms its reads so: the generator loads the server as a fleet of
+  // its devices does. false (--read-at-once) is the old reader loop's load
+  // (docs/performance.md, sessions 20 and 22).
+  bool read_with_write = true;
   // Keep a record of every frame scheduled in the measured window
   // (LoadReport::frames, 64 bytes each: 46 MB for 200 sessions x 60 Hz x 60 s).
   bool record_frames = false;

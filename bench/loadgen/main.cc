@@ -33,10 +33,13 @@ round-trip latency, throughput, drops, errors and calibration times.
   --drain S                 wait for outstanding replies after the window (default 5)
   --channels N              HTTP/2 connections (default 4)
   --pollers N               completion-queue threads handling the streams (default 1)
-  --read-with-write         when every frame sent has been answered, arm the next read
-                            with the next write, so gRPC's flow-control update for the
-                            reply rides in the frame's segment (default: at once, as the
-                            client library's reader does)
+  --read-at-once            re-arm a stream's read as soon as a reply is read, as a
+                            blocking reader loop does (and the client library did until
+                            session 22): gRPC's flow-control update for the reply then
+                            leaves in a segment of its own. Default (--read-with-write):
+                            when every frame sent has been answered, the next read is
+                            armed with the next write, as the client library does, and
+                            the update rides in the frame's segment
   --seed N                  session i is synthetic user N + i (default 1)
   --noise-px S              Gaussian keypoint noise, pixels (default 1)
   --joints all|fl11         send all 21 joints or the paper's 11 (default all)
@@ -105,6 +108,10 @@ int main(int argc, char** argv) {
     }
     if (a == "--read-with-write") {
       o.read_with_write = true;
+      continue;
+    }
+    if (a == "--read-at-once") {
+      o.read_with_write = false;
       continue;
     }
     if (a == "--fail-on-errors") {

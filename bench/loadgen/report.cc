@@ -176,9 +176,10 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   } else {
     absl::StrAppendFormat(&s, "  %d sessions, window %d in flight", r.sessions_opened, o.window);
   }
-  absl::StrAppendFormat(&s, ", %s joints, %s hands, noise %g px, %d channels, %d pollers%s\n",
-                        o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels,
-                        o.pollers, o.read_with_write ? ", reads armed with writes" : "");
+  absl::StrAppendFormat(
+      &s, ", %s joints, %s hands, noise %g px, %d channels, %d pollers%s\n",
+      o.all_joints ? "21" : "11", HandsName(o.hands), o.noise_px, o.channels, o.pollers,
+      o.read_with_write ? ", reads armed with writes" : ", reads re-armed at once");
   absl::StrAppendFormat(&s, "  warm-up %.1f s, measured window %.1f s, load average %.2f -> %.2f\n",
                         r.warmup_used_s, r.measured_window_s, r.loadavg_start, r.loadavg_end);
   absl::StrAppendFormat(&s, "  throughput: offered %.0f frames/s, achieved %.0f frames/s (OK replies)\n",

@@ -259,29 +259,36 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
   EXPECT_NE(with_ratio.find("throughput 1.000x"), std::string::npos) << with_ratio;
 }
 
-// With reads armed only with writes, every frame is still answered as it
-// comes, in both loops, and every stream still finishes when the run ends: a
-// read left unarmed would hold the replies back, or strand the server's end
-// of the stream.
+// With reads armed only with writes (the default, as the client library
+// arms them), every frame is still answered as it comes, in both loops, and
+// every stream still finishes when the run ends: a read left unarmed would
+// hold the replies back, or strand the server's end of the stream. Reads
+// re-armed at once (--read-at-once) lose nothing either.
 TEST(LoadgenSmokeTest, ReadsArmedWithWritesLoseNoReply) {
   SpawnedServer echo({"--echo"});
   ASSERT_GT(echo.port(), 0);
-  for (const Mode mode : {Mode::kOpenLoop, Mode::kClosedLoop}) {
-    LoadgenOptions o = Smoke(echo);
-    o.mode = mode;
-    o.warmup_until_calibrated = false;
-    o.read_with_write = true;
-    o.label = "echo";
-    auto r = RunLoad(o);
-    ASSERT_TRUE(r.ok()) << r.status();
-    EXPECT_EQ(r->total_errors, 0);
-    EXPECT_GT(r->frames_sent, 0);
-    EXPECT_EQ(r->frames_answered, r->frames_sent);
-    EXPECT_EQ(r->frames_unanswered_at_end, 0);
-    // Replies read as they come, not held back until the half-close arms
-    // the read: an echo on loopback answers in well under a millisecond.
-    EXPECT_LT(r->rtt.p50_ms, 100);
-    EXPECT_NE(HumanSummary(*r).find("reads armed with writes"), std::string::npos);
+  EXPECT_TRUE(LoadgenOptions().read_with_write);
+  for (const bool with_writes : {true, false}) {
+    for (const Mode mode : {Mode::kOpenLoop, Mode::kClosedLoop}) {
+      SCOPED_TRACE(with_writes ? "armed with writes" : "re-armed at once");
+      LoadgenOptions o = Smoke(echo);
+      o.mode = mode;
+      o.warmup_until_calibrated = false;
+      o.read_with_write = with_writes;
+      o.label = "echo";
+      auto r = RunLoad(o);
+      ASSERT_TRUE(r.ok()) << r.status();
+      EXPECT_EQ(r->total_errors, 0);
+      EXPECT_GT(r->frames_sent, 0);
+      EXPECT_EQ(r->frames_answered, r->frames_sent);
+      EXPECT_EQ(r->frames_unanswered_at_end, 0);
+      // Replies read as they come, not held back until the half-close arms
+      // the read: an echo on loopback answers in well under a millisecond.
+      EXPECT_LT(r->rtt.p50_ms, 100);
+      EXPECT_NE(
+          HumanSummary(*r).find(with_writes ? "reads armed with writes" : "reads re-armed at once"),
+          std::string::npos);
+    }
   }
 }
 
@@ -422,10 +429,12 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   // JSON reads back.
   LoadReport with_writes = QuietWindow("service");
   with_writes.options.read_with_write = true;
+  LoadReport echo_at_once = QuietWindow("echo");
+  echo_at_once.options.read_with_write = false;
   for (const bool service_first : {true, false}) {
-    const std::vector<std::string> armed =
-        service_first ? ComparabilityCautions(with_writes, QuietWindow("echo"))
-                      : ComparabilityCautions(QuietWindow("echo"), with_writes);
+    const std::vector<std::string> armed = service_first
+                                               ? ComparabilityCautions(with_writes, echo_at_once)
+                                               : ComparabilityCautions(echo_at_once, with_writes);
     ASSERT_EQ(armed.size(), 1u) << absl::StrJoin(armed, "; ");
     EXPECT_EQ(armed[0],
               "the generator armed its reads with its writes for service and at once for echo");
@@ -433,7 +442,12 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   auto with_writes_back = ParseReportJson(ReportJson(with_writes), "service.json");
   ASSERT_TRUE(with_writes_back.ok()) << with_writes_back.status();
   EXPECT_TRUE(with_writes_back->options.read_with_write);
-  EXPECT_EQ(ComparabilityCautions(*with_writes_back, QuietWindow("echo")).size(), 1u);
+  EXPECT_EQ(ComparabilityCautions(*with_writes_back, echo_at_once).size(), 1u);
+  LoadReport at_once = QuietWindow("service");
+  at_once.options.read_with_write = false;
+  auto at_once_back = ParseReportJson(ReportJson(at_once), "service.json");
+  ASSERT_TRUE(at_once_back.ok()) << at_once_back.status();
+  EXPECT_FALSE(at_once_back->options.read_with_write);
   LoadReport echo_with_writes = QuietWindow("echo");
   echo_with_writes.options.read_with_write = true;
   EXPECT_TRUE(ComparabilityCautions(with_writes, echo_with_writes).empty());
