@@ -401,8 +401,8 @@ class SessionImpl final : public Session {
         r->ctx.TryCancel();
       }
     }
-    // From here on only the reactions start operations (none, in fact): the
-    // call ends once they are done.
+    // From here on nothing starts an operation (PumpLocked and ArmReadLocked
+    // check `held`), and the call ends once the outstanding ones are done.
     stream_ = nullptr;
     r->held = false;
     r->RemoveHold();
