@@ -186,6 +186,39 @@ TEST_F(ClientIntegrationTest, CallbackGetsEveryPoseInOrder) {
   EXPECT_EQ(seqs.back(), fixture_.frames.size());  // the newest frame always gets through
 }
 
+// The callback runs on gRPC's threads, several of which serve the stream;
+// the next read starts only once a pose was delivered, so calls never
+// overlap and come in seq order, even when answers queue up behind a slow
+// callback. Send() from inside the callback works.
+TEST_F(ClientIntegrationTest, CallbacksNeverOverlapEvenWhenSlow) {
+  SPAWN_OR_SKIP(server);
+  std::unique_ptr<Client> client = Connect(server->target());
+  std::atomic<int> active{0}, overlaps{0}, calls{0}, sent_inside{0};
+  std::atomic<uint64_t> last_seq{0};
+  std::atomic<bool> out_of_order{false};
+  std::unique_ptr<Session> session;
+  SessionOptions o = TrackingOptions();
+  o.on_pose = [&](const Pose& p) {
+    if (active.fetch_add(1) != 0) overlaps.fetch_add(1);
+    if (p.seq <= last_seq.exchange(p.seq)) out_of_order = true;
+    std::this_thread::sleep_for(2ms);  // answers queue up meanwhile
+    if (calls.fetch_add(1) % 10 == 0 && session->Send(fixture_.frames[0]) != 0) {
+      sent_inside.fetch_add(1);
+    }
+    active.fetch_sub(1);
+  };
+  ASSERT_TRUE(client->OpenSession(o, &session).ok());
+  for (int i = 0; i < 200; ++i) {
+    session->Send(fixture_.frames[i % fixture_.frames.size()]);
+    std::this_thread::sleep_for(500us);
+  }
+  ASSERT_TRUE(session->Close().ok());
+  EXPECT_GT(calls.load(), 20);
+  EXPECT_GT(sent_inside.load(), 0);
+  EXPECT_EQ(overlaps.load(), 0) << "of " << calls.load() << " calls";
+  EXPECT_FALSE(out_of_order.load());
+}
+
 TEST_F(ClientIntegrationTest, ServerErrorsArePreciseAndTheSessionSurvives) {
   SPAWN_OR_SKIP(server);
   std::unique_ptr<Client> client = Connect(server->target());
