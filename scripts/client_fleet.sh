@@ -71,6 +71,9 @@ trap cleanup EXIT
 "$handlift" synth --output-dir "$work/data" --frames "$frames" --seed 7 --hand right \
   --camera egocentric --sigma 1 >/dev/null
 
+# The median of the numbers on stdin, one per line (the lower one of an even count).
+median() { sort -n | awk '{a[NR] = $1} END {print (NR ? a[int((NR + 1) / 2)] : "nan")}'; }
+
 # run_fleet CLIENT: one measurement; prints its line.
 run_fleet() {
   local client=$1
@@ -111,7 +114,6 @@ run_fleet() {
   local lifted ccpu p50 p99
   lifted=$(cat "$work"/c*.out | awk '/frames lifted/ {split($2, a, "/"); s += a[1]} END {print s + 0}')
   ccpu=$(cat "$work"/c*.perf | awk -F, '$3 == "task-clock" {s += $1} END {print s + 0}')
-  median() { sort -n | awk '{a[NR] = $1} END {print (NR ? a[int((NR + 1) / 2)] : "nan")}'; }
   p50=$(cat "$work"/c*.out | grep -o 'RTT p50 [0-9.]*' | awk '{print $3}' | median)
   p99=$(cat "$work"/c*.out | grep -o ' p99 [0-9.]*' | awk '{print $2}' | median)
   awk -v b="$client" -v f="$lifted" -v c=$((c1 - c0)) -v t="$tck" -v s=$((s1 - s0)) -v cc="$ccpu" \

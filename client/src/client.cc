@@ -253,9 +253,11 @@ class SessionImpl final : public Session {
     bool writes_done = false;  // the half-close was started
     bool broken = false;       // a read or write failed: the call is over
     bool done = false;         // OnDone ran; `status` is set
-    uint64_t last_written_seq = 0, last_answered_seq = 0;
-    bool read_deferred = false;  // not re-armed: every frame written was answered
-    SteadyClock::time_point read_deferred_since;
+    // The newest frame whose write was started, and the newest answered.
+    uint64_t last_started_seq = 0, last_answered_seq = 0;
+    // While no read is outstanding (every frame written was answered): since
+    // when.
+    SteadyClock::time_point read_held_since;
     grpc::Status status;
 
    private:
@@ -374,6 +376,7 @@ class SessionImpl final : public Session {
     if (state_ != SessionState::kClosed) {
       state_ = attempt == 0 ? SessionState::kConnecting : SessionState::kReconnecting;
     }
+    // Binds the reactor to a new call; nothing goes out before StartCall().
     conn_->stub->async()->Stream(&r->ctx, r);
     r->AddHold();
     r->writing = true;
@@ -387,7 +390,7 @@ class SessionImpl final : public Session {
 
     while (!r->broken && !closing_) {
       stream_cv_.wait_for(lock, kIdleReadAfter);
-      if (r->read_deferred && SteadyClock::now() - r->read_deferred_since >= kIdleReadAfter) {
+      if (!r->reading && SteadyClock::now() - r->read_held_since >= kIdleReadAfter) {
         ArmReadLocked(r);
       }
     }
@@ -419,7 +422,7 @@ class SessionImpl final : public Session {
       slot_.reset();
       if (inflight_.size() >= kMaxInflight) inflight_.pop_front();
       inflight_.emplace_back(r->out.seq, r->out.sent);
-      r->last_written_seq = r->out.seq;
+      r->last_started_seq = r->out.seq;
       r->writing = true;
       r->StartWrite(&r->out.msg);
     } else if (r->draining) {
@@ -436,7 +439,6 @@ class SessionImpl final : public Session {
   void ArmReadLocked(Stream* r) {
     if (!r->held || r->reading || r->broken) return;
     r->reading = true;
-    r->read_deferred = false;
     r->StartRead(&r->in);
   }
 
@@ -522,12 +524,11 @@ class SessionImpl final : public Session {
   // draining); otherwise holds it back for the next write.
   void ReadFinishedLocked(Stream* r, SteadyClock::time_point now) {
     r->reading = false;
-    const bool owed = !r->attach_acked || r->last_written_seq > r->last_answered_seq;
+    const bool owed = !r->attach_acked || r->last_started_seq > r->last_answered_seq;
     if (owed || r->draining) {
       ArmReadLocked(r);
     } else {
-      r->read_deferred = true;
-      r->read_deferred_since = now;
+      r->read_held_since = now;
     }
   }
 

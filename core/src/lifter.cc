@@ -922,7 +922,9 @@ class FrameSolver {
     for (int f = 0; f < kNumFingers; ++f) {
       const internal::SmallCholesky<4>& c = chol[f];
       // X^T = H_Gb L^-T, a column at a time (the forward substitution of
-      // L X = H_bG, transposed so that each step is one 8-vector).
+      // L X = H_bG, transposed so that each step is one 8-vector). Written
+      // out: as a SmallCholesky method it cost 4.7 % more instructions per
+      // lift (scripts/lift_instructions.sh, session 21).
       Eigen::Matrix<double, kG, 4>& xt = x_gb[f];
       const Eigen::Matrix<double, kG, 4>& hgb = a.coupling[f];
       xt.col(0) = hgb.col(0) * c.inv_diag[0];
