@@ -142,7 +142,17 @@ struct RunState {
   std::atomic<int64_t> measure_start_ns{kNever};
   std::atomic<int64_t> measure_end_ns{kNever};
   std::atomic<bool> stop_sending{false};
+  // Interleaved (InterleaveOptions): this server's turns are the
+  // turn_ns-long turns from turn_origin_ns on whose index is `leg` modulo
+  // `legs`. Out of them a closed loop does not refill its window (the turn's
+  // start primes it again). Set before the first frame.
+  std::atomic<int64_t> turn_origin_ns{0}, turn_ns{0};
+  int leg = 0, legs = 1;
   std::atomic<int> calibrations_open{0};  // sessions still CALIBRATING
+  // Interleaved runs (InterleaveOptions): of the window, only the offsets
+  // [turn_from_ns, turn_to_ns) of every cycle_ns from its start are this
+  // server's measured time. 0: all of it.
+  int64_t cycle_ns = 0, turn_from_ns = 0, turn_to_ns = 0;
 
   absl::Mutex mu;
   Histogram rtt ABSL_GUARDED_BY(mu);
@@ -152,11 +162,15 @@ struct RunState {
   Histogram from_server ABSL_GUARDED_BY(mu);
   std::map<std::string, int64_t> errors ABSL_GUARDED_BY(mu);
   int64_t window_sent ABSL_GUARDED_BY(mu) = 0;
+  int64_t window_sent_off_turn ABSL_GUARDED_BY(mu) = 0;  // LoadReport::window_sent_off_turn
   int64_t window_ok ABSL_GUARDED_BY(mu) = 0;
   // Of window_ok: replies lifted by tracking (POSE_FLAG_TRACKED), and those
   // lifted with the start profile (calibration not done yet).
   int64_t window_ok_tracked ABSL_GUARDED_BY(mu) = 0;
   int64_t window_ok_start_profile ABSL_GUARDED_BY(mu) = 0;
+  // Interleaved, what the server answered in the window's span, its turns'
+  // settling starts too: what its CPU time over the span was spent on.
+  int64_t window_ok_all_turns ABSL_GUARDED_BY(mu) = 0;
   uint32_t max_lift_time_us ABSL_GUARDED_BY(mu) = 0;
   // The measured window's slices (IntervalSummary), allocated before any
   // traffic so the window's start does not pay for them. The window's own
@@ -169,9 +183,21 @@ struct RunState {
   int64_t slice_ns = 1'000'000'000;
   std::vector<Slice> slices ABSL_GUARDED_BY(mu);
 
-  bool Measured(int64_t sched_ns) const {
+  bool OwnTurn(int64_t t_ns) const {
+    const int64_t turn = turn_ns.load(std::memory_order_relaxed);
+    if (turn == 0) return true;
+    const int64_t since = t_ns - turn_origin_ns.load(std::memory_order_relaxed);
+    return since >= 0 && (since / turn) % legs == leg;
+  }
+  bool InWindow(int64_t sched_ns) const {
     return sched_ns >= measure_start_ns.load(std::memory_order_relaxed) &&
            sched_ns < measure_end_ns.load(std::memory_order_relaxed);
+  }
+  bool Measured(int64_t sched_ns) const {
+    if (!InWindow(sched_ns)) return false;
+    if (cycle_ns == 0) return true;
+    const int64_t offset = (sched_ns - measure_start_ns.load(std::memory_order_relaxed)) % cycle_ns;
+    return offset >= turn_from_ns && offset < turn_to_ns;
   }
   // The slice a measured instant falls in.
   size_t SliceIndex(int64_t t_ns) const ABSL_SHARED_LOCKS_REQUIRED(mu) {
@@ -225,6 +251,8 @@ class SessionStream {
     rw_ = stub->PrepareAsyncStream(&ctx_, cq);
   }
 
+  int index() const { return index_; }
+
   void Start() {
     absl::MutexLock lock(&mu_);
     ++pending_ops_;
@@ -240,10 +268,18 @@ class SessionStream {
     PumpLocked();
   }
 
-  // Closed loop: fills the window.
+  // Closed loop: fills the window (what a paused turn left in flight
+  // counts).
   void Prime() {
+    if (run_->stop_sending.load(std::memory_order_relaxed)) return;
     const int64_t now = NowNs();
-    for (int i = 0; i < run_->options.window; ++i) Schedule(now);
+    absl::MutexLock lock(&mu_);
+    if (finishing_ || finish_started_) return;
+    for (int i = static_cast<int>(unsent_.size() + inflight_.size()); i < run_->options.window;
+         ++i) {
+      QueueLocked(now);
+    }
+    PumpLocked();
   }
 
   // Frames sent or queued but not answered.
@@ -380,6 +416,9 @@ class SessionStream {
     if (run_->Measured(sched_ns)) {
       absl::MutexLock lock(&run_->mu);
       ++run_->window_sent;
+    } else if (run_->InWindow(sched_ns) && !run_->OwnTurn(sched_ns)) {
+      absl::MutexLock lock(&run_->mu);
+      ++run_->window_sent_off_turn;
     }
   }
 
@@ -483,7 +522,8 @@ class SessionStream {
       run_->calibrations_open.fetch_sub(1);
     }
     if (run_->options.mode == Mode::kClosedLoop &&
-        !run_->stop_sending.load(std::memory_order_relaxed) && !finishing_) {
+        !run_->stop_sending.load(std::memory_order_relaxed) && run_->OwnTurn(recv_ns) &&
+        !finishing_) {
       const int outstanding = static_cast<int>(unsent_.size() + inflight_.size());
       for (int i = std::max(0, run_->options.window - outstanding); i > 0; --i) {
         QueueLocked(recv_ns);
@@ -510,6 +550,7 @@ class SessionStream {
     absl::MutexLock lock(&run_->mu);
     run_->max_lift_time_us = std::max(run_->max_lift_time_us, r.lift_time_us());
     if (code != 0) ++run_->errors[absl::StrCat("frame/", CodeName(code))];
+    if (code == 0 && run_->InWindow(sched_ns)) ++run_->window_ok_all_turns;
     if (run_->Measured(sched_ns)) {
       RunState::Slice& slice = run_->SliceOf(sched_ns);
       const int64_t server_time = r.server_send_time_ns() - r.server_receive_time_ns();
@@ -658,31 +699,70 @@ LatencySummary LatencySummary::Of(const Histogram& h) {
   return s;
 }
 
-absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
-  if (absl::Status s = Validate(options); !s.ok()) return s;
-  LoadReport report;
-  report.options = options;
-  const LoadgenOptions& o = report.options;
-  absl::StatusOr<std::vector<int>> machine_cpus = AllowedCpus();
-  if (!machine_cpus.ok()) return machine_cpus.status();
-  report.machine_cpus = *machine_cpus;
-  report.loadgen_cpus = *machine_cpus;
+namespace {
+
+// One server of a run: its options (the run's, with its own target, label
+// and server pid), sessions and samples. Not movable: `run` refers to
+// `options`, the streams to `run`.
+struct Leg {
+  explicit Leg(const LoadgenOptions& o) : options(o), run(options) {}
+  LoadgenOptions options;
+  RunState run;
+  std::vector<std::shared_ptr<grpc::Channel>> channels;
+  std::vector<std::unique_ptr<v1::HandLift::Stub>> stubs;
+  std::vector<std::unique_ptr<SessionStream>> streams;
+  std::vector<SessionStream*> by_session;  // nullptr where the open failed
+  std::vector<v1::OpenSessionResponse> opened;
+  ProcSample server_start, server_end;
+  double server_huge_mb = -1;
+};
+
+absl::Status ValidateInterleave(const LoadgenOptions& o, const InterleaveOptions& il) {
+  auto bad = [](const std::string& why) { return absl::InvalidArgumentError(why); };
+  if (il.target.empty()) return bad("--interleave-target: empty");
+  if (il.target == o.target) {
+    return bad(absl::StrCat("--interleave-target: ", il.target,
+                            " is --target too; interleaving needs two servers"));
+  }
+  if (!(il.slice_s >= 0.5) || il.slice_s > 600) {
+    return bad("--interleave-slice: must be in [0.5, 600] s");
+  }
+  if (!(il.settle_s >= 0) || il.settle_s > il.slice_s / 2) {
+    return bad("--interleave-settle: must be in [0, half of --interleave-slice]");
+  }
+  if (o.ramp_s > 0) return bad("--ramp: not with --interleave-target (every turn starts at once)");
+  return absl::OkStatus();
+}
+
+// The load of `o` against every leg's server, in turns of `il` when there
+// are two legs (il unused with one).
+absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
+                                                std::vector<std::unique_ptr<Leg>>& legs,
+                                                const InterleaveOptions& il) {
+  const bool interleaved = legs.size() > 1;
+  std::vector<LoadReport> reports(legs.size());
+  std::vector<int> machine_cpus;
+  {
+    absl::StatusOr<std::vector<int>> allowed = AllowedCpus();
+    if (!allowed.ok()) return allowed.status();
+    machine_cpus = *std::move(allowed);
+  }
+  std::vector<int> loadgen_cpus = machine_cpus;
   if (!o.cpus.empty()) {
     for (int c : o.cpus) {
-      if (!std::binary_search(machine_cpus->begin(), machine_cpus->end(), c)) {
+      if (!std::binary_search(machine_cpus.begin(), machine_cpus.end(), c)) {
         return absl::InvalidArgumentError(absl::StrCat("--cpus: CPU ", c,
                                                        " is not one this process may run on (",
-                                                       FormatCpuList(*machine_cpus), ")"));
+                                                       FormatCpuList(machine_cpus), ")"));
       }
     }
     // Before any traffic, and before this run's gRPC threads start, so they
     // inherit it; threads gRPC started earlier are moved too.
     if (absl::Status s = ConfineProcess(o.cpus); !s.ok()) return s;
-    report.loadgen_cpus = o.cpus;
+    loadgen_cpus = o.cpus;
   }
-  // The caller's threads get their CPUs back however the run ends. By
-  // copies: `report` has been moved from by the time this runs.
-  absl::Cleanup restore_cpus = [confined = !o.cpus.empty(), cpus = report.machine_cpus] {
+  // The caller's threads get their CPUs back however the run ends.
+  absl::Cleanup restore_cpus = [confined = !o.cpus.empty(), cpus = machine_cpus] {
     if (confined) ConfineProcess(cpus).IgnoreError();
   };
   std::string prefix = o.user_prefix;
@@ -690,7 +770,8 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     prefix = absl::StrCat("loadgen-", getpid(), "-", absl::ToUnixMillis(absl::Now()), "-");
   }
 
-  // The synthetic users (the slow part of start-up, before any traffic).
+  // The synthetic users (the slow part of start-up, before any traffic),
+  // the same for every server.
   std::vector<UserInput> users;
   users.reserve(static_cast<size_t>(o.sessions));
   for (int i = 0; i < o.sessions; ++i) {
@@ -699,86 +780,120 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
     users.push_back(*std::move(u));
   }
 
-  std::vector<std::shared_ptr<grpc::Channel>> channels;
-  std::vector<std::unique_ptr<v1::HandLift::Stub>> stubs;
-  for (int c = 0; c < o.channels; ++c) {
-    grpc::ChannelArguments args;
-    // Separate connections: one HTTP/2 connection per channel.
-    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
-    args.SetInt("handlift.loadgen.channel", c);
-    channels.push_back(
-        grpc::CreateCustomChannel(o.target, grpc::InsecureChannelCredentials(), args));
-    stubs.push_back(v1::HandLift::NewStub(channels.back()));
-  }
-  for (auto& ch : channels) {
-    if (!ch->WaitForConnected(DeadlineIn(o.open_timeout_s))) {
-      return absl::UnavailableError(absl::StrCat(o.target, ": cannot connect within ",
-                                                 o.open_timeout_s, " s"));
+  for (auto& leg : legs) {
+    for (int c = 0; c < o.channels; ++c) {
+      grpc::ChannelArguments args;
+      // Separate connections: one HTTP/2 connection per channel.
+      args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+      args.SetInt("handlift.loadgen.channel", c);
+      leg->channels.push_back(
+          grpc::CreateCustomChannel(leg->options.target, grpc::InsecureChannelCredentials(), args));
+      leg->stubs.push_back(v1::HandLift::NewStub(leg->channels.back()));
+    }
+    for (auto& ch : leg->channels) {
+      if (!ch->WaitForConnected(DeadlineIn(o.open_timeout_s))) {
+        return absl::UnavailableError(
+            absl::StrCat(leg->options.target, ": cannot connect within ", o.open_timeout_s, " s"));
+      }
     }
   }
 
-  RunState run(o);
-  {
-    constexpr int64_t kMaxSlices = 600;
-    const int64_t window_ns = static_cast<int64_t>(std::ceil(o.duration_s * 1e9));
-    run.slice_ns = std::max<int64_t>(1'000'000'000, (window_ns + kMaxSlices - 1) / kMaxSlices);
-    absl::MutexLock lock(&run.mu);
-    run.slices.resize(static_cast<size_t>((window_ns + run.slice_ns - 1) / run.slice_ns));
-  }
-  // Open every session first, so session set-up is not in the measurement.
-  std::vector<std::unique_ptr<SessionStream>> streams;
-  // Declared after the streams, so it is destroyed first: its threads are
-  // joined before the streams their events refer to go away.
-  Pollers pollers(o.pollers);
-  std::vector<v1::OpenSessionResponse> opened;
-  for (int i = 0; i < o.sessions; ++i) {
-    v1::OpenSessionRequest req;
-    *req.mutable_camera() = users[static_cast<size_t>(i)].camera;
-    req.set_handedness(users[static_cast<size_t>(i)].hand);
-    req.set_layout(v1::KEYPOINT_LAYOUT_MEDIAPIPE_21);
-    req.set_user_id(absl::StrCat(prefix, i));
-    req.mutable_calibration()->set_mode(v1::CALIBRATION_MODE_AUTO);
-    req.mutable_calibration()->set_frames(static_cast<uint32_t>(o.calibration_frames));
-    grpc::ClientContext ctx;
-    ctx.set_deadline(DeadlineIn(o.open_timeout_s));
-    v1::OpenSessionResponse resp;
-    grpc::Status s = stubs[static_cast<size_t>(i % o.channels)]->OpenSession(&ctx, req, &resp);
-    if (!s.ok()) {
-      run.Error(absl::StrCat("open/", CodeName(s.error_code())));
-      continue;
+  // The measured window: `duration_s` long, or, interleaved, as many cycles
+  // of one turn per server as give each server duration_s of measured time.
+  const int64_t slice_ns = static_cast<int64_t>(il.slice_s * 1e9);
+  const int64_t settle_ns = static_cast<int64_t>(il.settle_s * 1e9);
+  const int64_t cycle_ns = interleaved ? slice_ns * std::ssize(legs) : 0;
+  const int turns =
+      interleaved ? static_cast<int>(std::ceil(o.duration_s / (il.slice_s - il.settle_s) - 1e-9))
+                  : 0;
+  const int64_t span_ns =
+      interleaved ? turns * cycle_ns : static_cast<int64_t>(std::ceil(o.duration_s * 1e9));
+  for (size_t l = 0; l < legs.size(); ++l) {
+    RunState& run = legs[l]->run;
+    if (interleaved) {
+      run.cycle_ns = cycle_ns;
+      run.turn_from_ns = static_cast<int64_t>(l) * slice_ns + settle_ns;
+      run.turn_to_ns = static_cast<int64_t>(l + 1) * slice_ns;
     }
-    opened.push_back(resp);
-    streams.push_back(std::make_unique<SessionStream>(
-        &run, i, &users[static_cast<size_t>(i)], stubs[static_cast<size_t>(i % o.channels)].get(),
-        pollers.queue(static_cast<size_t>(i)), resp));
-  }
-  report.sessions_opened = static_cast<int>(streams.size());
-  if (streams.empty()) {
+    constexpr int64_t kMaxSlices = 600;
+    run.slice_ns = std::max<int64_t>(1'000'000'000, (span_ns + kMaxSlices - 1) / kMaxSlices);
     absl::MutexLock lock(&run.mu);
-    std::string why;
-    for (const auto& [k, v] : run.errors) absl::StrAppend(&why, " ", k, " x", v);
-    return absl::UnavailableError(absl::StrCat("no session could be opened:", why));
+    run.slices.resize(static_cast<size_t>((span_ns + run.slice_ns - 1) / run.slice_ns));
+  }
+  // Declared after the legs' streams, so it is destroyed first: its threads
+  // are joined before the streams their events refer to go away. One set of
+  // pollers for every leg, as for one: the generator's threads are the same.
+  Pollers pollers(o.pollers);
+  // Open every session first, so session set-up is not in the measurement.
+  for (auto& leg : legs) {
+    leg->by_session.assign(static_cast<size_t>(o.sessions), nullptr);
+    for (int i = 0; i < o.sessions; ++i) {
+      v1::OpenSessionRequest req;
+      *req.mutable_camera() = users[static_cast<size_t>(i)].camera;
+      req.set_handedness(users[static_cast<size_t>(i)].hand);
+      req.set_layout(v1::KEYPOINT_LAYOUT_MEDIAPIPE_21);
+      req.set_user_id(absl::StrCat(prefix, i));
+      req.mutable_calibration()->set_mode(v1::CALIBRATION_MODE_AUTO);
+      req.mutable_calibration()->set_frames(static_cast<uint32_t>(o.calibration_frames));
+      grpc::ClientContext ctx;
+      ctx.set_deadline(DeadlineIn(o.open_timeout_s));
+      v1::OpenSessionResponse resp;
+      v1::HandLift::Stub* stub = leg->stubs[static_cast<size_t>(i % o.channels)].get();
+      grpc::Status s = stub->OpenSession(&ctx, req, &resp);
+      if (!s.ok()) {
+        leg->run.Error(absl::StrCat("open/", CodeName(s.error_code())));
+        continue;
+      }
+      leg->opened.push_back(resp);
+      leg->streams.push_back(
+          std::make_unique<SessionStream>(&leg->run, i, &users[static_cast<size_t>(i)], stub,
+                                          pollers.queue(static_cast<size_t>(i)), resp));
+      leg->by_session[static_cast<size_t>(i)] = leg->streams.back().get();
+    }
+    if (leg->streams.empty()) {
+      absl::MutexLock lock(&leg->run.mu);
+      std::string why;
+      for (const auto& [k, v] : leg->run.errors) absl::StrAppend(&why, " ", k, " x", v);
+      return absl::UnavailableError(
+          absl::StrCat(leg->options.target, ": no session could be opened:", why));
+    }
   }
   // Before the traffic: starting its threads takes a while, and must not
   // delay the window's first sends. It counts from the window's start.
   std::unique_ptr<HostProbe> host_probe;
+  std::string host_probe_not_run;
   if (o.host_probe_ms > 0) {
     // Every CPU of the machine, the server's too, not only the generator's.
-    auto probe = HostProbe::Start(static_cast<int64_t>(o.host_probe_ms * 1e6),
-                                  static_cast<int64_t>(o.host_probe_threshold_ms * 1e6),
-                                  report.machine_cpus);
+    auto probe =
+        HostProbe::Start(static_cast<int64_t>(o.host_probe_ms * 1e6),
+                         static_cast<int64_t>(o.host_probe_threshold_ms * 1e6), machine_cpus);
     if (probe.ok()) {
       host_probe = *std::move(probe);
     } else {
-      report.host_probe.not_run_reason = std::string(probe.status().message());
+      host_probe_not_run = std::string(probe.status().message());
     }
   }
-  for (auto& s : streams) s->Start();
+  for (auto& leg : legs) {
+    for (auto& s : leg->streams) s->Start();
+  }
 
-  const int n = static_cast<int>(streams.size());
+  const int n = o.sessions;
   const int64_t t0 = NowNs() + 20'000'000;  // first frame in 20 ms
   const int64_t period = static_cast<int64_t>(1e9 / o.rate_hz);
-  ProcSample server_start, server_end;
+  if (interleaved) {
+    for (size_t l = 0; l < legs.size(); ++l) {
+      RunState& run = legs[l]->run;
+      run.leg = static_cast<int>(l);
+      run.legs = static_cast<int>(legs.size());
+      run.turn_origin_ns.store(t0);
+      run.turn_ns.store(slice_ns);
+    }
+  }
+  // Whose turn it is at `t` (from t0 on): turns of slice_ns, legs in order.
+  auto leg_at = [&](int64_t t) -> size_t {
+    if (!interleaved || t < t0) return 0;
+    return static_cast<size_t>(((t - t0) / slice_ns) % std::ssize(legs));
+  };
   MachineSample machine_start, machine_end;
   const std::vector<int> kdamonds = FindKdamondThreads();
   double kdamond_start_s = 0, kdamond_end_s = 0;
@@ -789,230 +904,364 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
   };
   rusage self_start{}, self_end{};
   int64_t window_start_ns = 0;
-  report.loadavg_start = LoadAverage1();
+  const double loadavg_start = LoadAverage1();
 
-  // Starts the measured window `now` if the warm-up is over.
-  auto maybe_start_window = [&](int64_t now) {
-    if (run.measure_start_ns.load() != kNever) return;
-    const double since = 1e-9 * static_cast<double>(now - t0);
-    if (since < o.warmup_s) return;
-    if (o.warmup_until_calibrated && run.calibrations_open.load() > 0 && since < o.warmup_max_s) {
-      return;
+  // The measured window is planned once the warm-up is over (every leg's
+  // calibrations too, if asked), to start at once, or, interleaved, at the
+  // next cycle's start; it starts (the samples it is measured by are taken)
+  // when that moment has come.
+  int64_t planned_start_ns = kNever;
+  bool window_started = false;
+  auto window_tick = [&](int64_t now) {
+    if (window_started) return;
+    if (planned_start_ns == kNever) {
+      const double since = 1e-9 * static_cast<double>(now - t0);
+      if (since < o.warmup_s) return;
+      int calibrations_open = 0;
+      for (auto& leg : legs) calibrations_open += leg->run.calibrations_open.load();
+      if (o.warmup_until_calibrated && calibrations_open > 0 && since < o.warmup_max_s) return;
+      planned_start_ns = now;
+      if (interleaved) {
+        planned_start_ns = t0 + (now - t0 + cycle_ns - 1) / cycle_ns * cycle_ns;
+      }
+      for (auto& leg : legs) {
+        leg->run.measure_end_ns.store(planned_start_ns + span_ns);
+        leg->run.measure_start_ns.store(planned_start_ns);
+      }
     }
+    if (now < planned_start_ns) return;
+    window_started = true;
     window_start_ns = now;
-    if (o.server_pid > 0) server_start = SampleProcess(o.server_pid);
+    for (auto& leg : legs) {
+      if (leg->options.server_pid > 0) leg->server_start = SampleProcess(leg->options.server_pid);
+    }
     machine_start = SampleMachine();
     kdamond_start_s = kdamond_cpu_s();
     getrusage(RUSAGE_SELF, &self_start);
-    if (host_probe) host_probe->CountFrom(now);
-    run.measure_end_ns.store(now + static_cast<int64_t>(o.duration_s * 1e9));
-    run.measure_start_ns.store(now);
+    if (host_probe) host_probe->CountFrom(planned_start_ns);
+  };
+  auto window_end = [&] {
+    return planned_start_ns == kNever ? kNever : planned_start_ns + span_ns;
   };
 
   if (o.mode == Mode::kOpenLoop) {
     // Session i's k-th frame is due at t0 + k T + i T / n (an even spread),
-    // from its ramp start on.
+    // from its ramp start on, to the server whose turn it is then.
     const int64_t ramp_ns = static_cast<int64_t>(o.ramp_s * 1e9);
     for (int64_t event = 0;; ++event) {
       const int i = static_cast<int>(event % n);
       const int64_t k = event / n;
       const int64_t due = t0 + k * period + static_cast<int64_t>(i) * period / n;
-      maybe_start_window(NowNs());
-      if (due >= run.measure_end_ns.load()) break;
+      window_tick(NowNs());
+      if (due >= window_end()) break;
       if (due - t0 < ramp_ns / n * i) continue;  // not started yet
       if (due > NowNs()) SleepUntilNs(due);
-      streams[static_cast<size_t>(i)]->Schedule(due);
+      SessionStream* stream = legs[leg_at(due)]->by_session[static_cast<size_t>(i)];
+      if (stream != nullptr) stream->Schedule(due);
     }
   } else {
     SleepUntilNs(t0);
-    size_t primed = 0;
-    while (NowNs() < run.measure_end_ns.load()) {
-      // Sessions join on the ramp.
-      for (; primed < streams.size(); ++primed) {
-        const double at = n > 1 ? o.ramp_s * static_cast<double>(primed) / n : 0;
-        if (NowNs() < t0 + static_cast<int64_t>(at * 1e9)) break;
-        streams[primed]->Prime();
+    size_t primed = 0;  // of legs[0]'s streams, on the ramp (one leg only)
+    size_t turn = std::numeric_limits<size_t>::max();
+    while (NowNs() < window_end()) {
+      const int64_t now = NowNs();
+      if (interleaved) {
+        if (const size_t l = leg_at(now); l != turn) {
+          // Turn over: the other servers' replies are no longer refilled
+          // (RunState::OwnTurn), this one's windows are filled again.
+          turn = l;
+          for (auto& s : legs[l]->streams) s->Prime();
+        }
+      } else {
+        // Sessions join on the ramp.
+        std::vector<std::unique_ptr<SessionStream>>& streams = legs[0]->streams;
+        for (; primed < streams.size(); ++primed) {
+          const double at = n > 1 ? o.ramp_s * static_cast<double>(primed) / n : 0;
+          if (NowNs() < t0 + static_cast<int64_t>(at * 1e9)) break;
+          streams[primed]->Prime();
+        }
       }
-      maybe_start_window(NowNs());
-      const int64_t end = run.measure_end_ns.load();
-      SleepUntilNs(std::min(end, NowNs() + 5'000'000));
+      window_tick(NowNs());
+      int64_t wake = std::min(window_end(), NowNs() + 5'000'000);
+      if (interleaved) wake = std::min(wake, t0 + ((now - t0) / slice_ns + 1) * slice_ns);
+      SleepUntilNs(wake);
     }
   }
   const int64_t window_end_ns = NowNs();
-  if (host_probe) host_probe->CountUntil(window_end_ns);
-  run.stop_sending.store(true);
-  if (o.server_pid > 0) server_end = SampleProcess(o.server_pid);
+  if (host_probe) host_probe->CountUntil(window_end());
+  for (auto& leg : legs) leg->run.stop_sending.store(true);
+  for (auto& leg : legs) {
+    if (leg->options.server_pid > 0) leg->server_end = SampleProcess(leg->options.server_pid);
+  }
   machine_end = SampleMachine();
   kdamond_end_s = kdamond_cpu_s();
   getrusage(RUSAGE_SELF, &self_end);
-  report.loadavg_end = LoadAverage1();
+  const double loadavg_end = LoadAverage1();
   HostProbeResult probed;
   if (host_probe) probed = host_probe->Stop();
-  // Last: reading it walks the server's page tables, in this process's time.
-  const double server_huge_mb = o.server_pid > 0 ? AnonHugePagesMb(o.server_pid) : -1;
+  // Last: reading it walks the servers' page tables, in this process's time.
+  for (auto& leg : legs) {
+    if (leg->options.server_pid > 0) leg->server_huge_mb = AnonHugePagesMb(leg->options.server_pid);
+  }
 
   // Drain: wait for the replies still due, then end every stream.
   const int64_t drain_deadline = NowNs() + static_cast<int64_t>(o.drain_s * 1e9);
   while (NowNs() < drain_deadline) {
     int outstanding = 0;
-    for (auto& s : streams) outstanding += s->Outstanding();
+    for (auto& leg : legs) {
+      for (auto& s : leg->streams) outstanding += s->Outstanding();
+    }
     if (outstanding == 0) break;
     SleepUntilNs(NowNs() + 5'000'000);
   }
-  for (auto& s : streams) s->Finish();
-  for (auto& s : streams) {
-    const double left = std::max(0.5, 1e-9 * static_cast<double>(drain_deadline - NowNs()));
-    if (!s->WaitDone(absl::Seconds(left))) {
-      s->Cancel();
-      s->WaitDone(absl::InfiniteDuration());
+  for (auto& leg : legs) {
+    for (auto& s : leg->streams) s->Finish();
+  }
+  for (auto& leg : legs) {
+    for (auto& s : leg->streams) {
+      const double left = std::max(0.5, 1e-9 * static_cast<double>(drain_deadline - NowNs()));
+      if (!s->WaitDone(absl::Seconds(left))) {
+        s->Cancel();
+        s->WaitDone(absl::InfiniteDuration());
+      }
     }
   }
-  for (size_t i = 0; i < opened.size(); ++i) {
-    grpc::ClientContext ctx;
-    ctx.set_deadline(DeadlineIn(5));
-    v1::CloseSessionRequest req;
-    req.set_session_id(opened[i].session_id());
-    req.set_resume_token(opened[i].resume_token());
-    v1::CloseSessionResponse resp;
-    grpc::Status s = stubs[i % static_cast<size_t>(o.channels)]->CloseSession(&ctx, req, &resp);
-    if (!s.ok()) run.Error(absl::StrCat("close/", CodeName(s.error_code())));
+  for (auto& leg : legs) {
+    for (size_t i = 0; i < leg->opened.size(); ++i) {
+      grpc::ClientContext ctx;
+      ctx.set_deadline(DeadlineIn(5));
+      v1::CloseSessionRequest req;
+      req.set_session_id(leg->opened[i].session_id());
+      req.set_resume_token(leg->opened[i].resume_token());
+      v1::CloseSessionResponse resp;
+      const size_t channel = static_cast<size_t>(leg->streams[i]->index()) % leg->stubs.size();
+      grpc::Status s = leg->stubs[channel]->CloseSession(&ctx, req, &resp);
+      if (!s.ok()) leg->run.Error(absl::StrCat("close/", CodeName(s.error_code())));
+    }
   }
 
-  // The report.
-  const int64_t measure_start = run.measure_start_ns.load();
-  for (auto& s : streams) {
-    SessionStream::Totals t = s->totals();
-    for (FrameRecord& f : t.frames) {
-      f.scheduled_ns -= measure_start;
-      f.sent_ns -= measure_start;
-      if (f.status_code < 0) continue;  // unanswered: the rest stay -1
-      f.received_ns -= measure_start;
-      if (o.server_pid > 0) {
-        f.server_receive_ns -= measure_start;
-        f.server_send_ns -= measure_start;
+  // The reports.
+  const int64_t measure_start = planned_start_ns;
+  const bool measured = window_started;
+  const double span_s = measured ? 1e-9 * static_cast<double>(window_end_ns - window_start_ns) : 0;
+  // Interleaved, each server's own measured time: its turns, less their
+  // settling starts.
+  const double own_s = !measured ? 0 : interleaved ? turns * (il.slice_s - il.settle_s) : span_s;
+  double servers_cpu_s = 0;
+  for (auto& leg : legs) {
+    if (leg->server_start.ok && leg->server_end.ok) {
+      servers_cpu_s += leg->server_end.cpu_s - leg->server_start.cpu_s;
+    }
+  }
+  for (size_t l = 0; l < legs.size(); ++l) {
+    Leg& leg = *legs[l];
+    RunState& run = leg.run;
+    LoadReport& report = reports[l];
+    report.options = leg.options;
+    report.machine_cpus = machine_cpus;
+    report.loadgen_cpus = loadgen_cpus;
+    report.loadavg_start = loadavg_start;
+    report.loadavg_end = loadavg_end;
+    report.host_probe.not_run_reason = host_probe_not_run;
+    report.sessions_opened = static_cast<int>(leg.streams.size());
+    if (interleaved) {
+      InterleaveSummary& s = report.interleave;
+      const Leg& other = *legs[1 - l];
+      s.on = true;
+      s.with_label = other.options.label;
+      s.with_target = other.options.target;
+      s.slice_s = il.slice_s;
+      s.settle_s = il.settle_s;
+      s.turns = turns;
+      s.position = static_cast<int>(l);
+      s.span_s = span_s;
+    }
+    for (auto& st : leg.streams) {
+      SessionStream::Totals t = st->totals();
+      for (FrameRecord& f : t.frames) {
+        f.scheduled_ns -= measure_start;
+        f.sent_ns -= measure_start;
+        if (f.status_code < 0) continue;  // unanswered: the rest stay -1
+        f.received_ns -= measure_start;
+        if (leg.options.server_pid > 0) {
+          f.server_receive_ns -= measure_start;
+          f.server_send_ns -= measure_start;
+        }
+      }
+      report.frames.insert(report.frames.end(), t.frames.begin(), t.frames.end());
+      report.frames_sent += t.sent;
+      report.frames_answered += t.answered;
+      report.frames_skipped_by_server += t.skipped;
+      report.frames_dropped_reported += t.dropped_reported;
+      report.frames_unanswered_at_end += t.unanswered_at_end;
+      report.client_queue_dropped += t.client_queue_dropped;
+      if (t.cancelled) {
+        run.Error("stream/CANCELLED_AT_DRAIN_TIMEOUT");
+      } else if (!t.status.ok()) {
+        run.Error(absl::StrCat("stream/", CodeName(t.status.error_code())));
+      }
+      if (t.calibrating) {
+        ++report.sessions_calibrating;
+        if (t.calibrated) {
+          ++report.sessions_calibrated;
+          report.calibration_times_s.push_back(t.calibration_time_s);
+        } else if (t.calibration_over) {
+          ++report.sessions_calibration_failed;
+        }
       }
     }
-    report.frames.insert(report.frames.end(), t.frames.begin(), t.frames.end());
-    report.frames_sent += t.sent;
-    report.frames_answered += t.answered;
-    report.frames_skipped_by_server += t.skipped;
-    report.frames_dropped_reported += t.dropped_reported;
-    report.frames_unanswered_at_end += t.unanswered_at_end;
-    report.client_queue_dropped += t.client_queue_dropped;
-    if (t.cancelled) {
-      run.Error("stream/CANCELLED_AT_DRAIN_TIMEOUT");
-    } else if (!t.status.ok()) {
-      run.Error(absl::StrCat("stream/", CodeName(t.status.error_code())));
-    }
-    if (t.calibrating) {
-      ++report.sessions_calibrating;
-      if (t.calibrated) {
-        ++report.sessions_calibrated;
-        report.calibration_times_s.push_back(t.calibration_time_s);
-      } else if (t.calibration_over) {
-        ++report.sessions_calibration_failed;
+    std::sort(report.calibration_times_s.begin(), report.calibration_times_s.end());
+    {
+      absl::MutexLock lock(&run.mu);
+      report.errors = run.errors;
+      for (const auto& [k, v] : run.errors) report.total_errors += v;
+      report.window_sent = run.window_sent;
+      report.window_sent_off_turn = run.window_sent_off_turn;
+      report.window_answered_ok = run.window_ok;
+      report.window_ok_tracked = run.window_ok_tracked;
+      report.window_ok_start_profile = run.window_ok_start_profile;
+      Histogram rtt_scheduled, to_server;
+      for (const RunState::Slice& slice : run.slices) {
+        rtt_scheduled.Merge(slice.rtt_scheduled);
+        to_server.Merge(slice.to_server);
       }
+      report.rtt = LatencySummary::Of(run.rtt);
+      report.rtt_scheduled = LatencySummary::Of(rtt_scheduled);
+      report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);
+      report.send_lag = LatencySummary::Of(run.send_lag);
+      report.server_time = LatencySummary::Of(run.server_time);
+      report.to_server = LatencySummary::Of(to_server);
+      report.from_server = LatencySummary::Of(run.from_server);
+      report.rtt_histogram = run.rtt;
+      report.rtt_scheduled_histogram = rtt_scheduled;
+      report.interval_s = 1e-9 * static_cast<double>(run.slice_ns);
+      const int64_t window_p99 = rtt_scheduled.Quantile(0.99);
+      std::vector<int> interval_of(run.slices.size(), -1);
+      for (size_t i = 0; i < run.slices.size(); ++i) {
+        const RunState::Slice& slice = run.slices[i];
+        // Interleaved, the other server's turns are not this one's intervals.
+        if (interleaved && slice.rtt_scheduled.count() == 0 && slice.send_lag_max_ns == 0) continue;
+        interval_of[i] = static_cast<int>(report.intervals.size());
+        IntervalSummary& out = report.intervals.emplace_back();
+        out.start_s = report.interval_s * static_cast<double>(i);
+        out.rtt_scheduled = LatencySummary::Of(slice.rtt_scheduled);
+        out.to_server = LatencySummary::Of(slice.to_server);
+        out.send_lag_max_ms = 1e-6 * static_cast<double>(slice.send_lag_max_ns);
+        out.server_time_max_ms = 1e-6 * static_cast<double>(slice.server_time_max_ns);
+        out.over_window_p99 = slice.rtt_scheduled.CountAbove(window_p99);
+        if (host_probe) out.host_late_max_ms = 0;
+      }
+      // The probe's late wake-ups, into the slices their deadlines fall in.
+      for (const LateWakeup& w : probed.late) {
+        if (!run.Measured(w.deadline_ns)) continue;
+        const int k = interval_of[run.SliceIndex(w.deadline_ns)];
+        if (k < 0) continue;
+        double& worst = report.intervals[static_cast<size_t>(k)].host_late_max_ms;
+        worst = std::max(worst, 1e-6 * static_cast<double>(w.late_ns));
+      }
+      const bool any_calibration = report.sessions_calibrating > 0;
+      report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
+    }
+    report.measured_window_s = own_s;
+    report.warmup_used_s = measured ? 1e-9 * static_cast<double>(measure_start - t0) : 0;
+    report.window_start_monotonic_ns = measured ? measure_start : 0;
+    if (own_s > 0) {
+      report.offered_fps = static_cast<double>(report.window_sent) / own_s;
+      report.achieved_fps = static_cast<double>(report.window_answered_ok) / own_s;
+      auto cpu = [](const rusage& u) {
+        return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+               1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+      };
+      report.loadgen_cpu_cores = (cpu(self_end) - cpu(self_start)) / span_s;
+    }
+    if (const MachineCores cores = CoresBetween(machine_start, machine_end);
+        cores.ok && span_s > 0) {
+      MachineUsage& m = report.machine;
+      m.sampled = true;
+      m.cpus = cores.cpus;
+      m.busy_cores = cores.busy;
+      m.steal_cores = cores.steal;
+      m.other_cores = m.busy_cores - report.loadgen_cpu_cores - servers_cpu_s / span_s;
+      if (!kdamonds.empty()) m.kdamond_cpu_s = kdamond_end_s - kdamond_start_s;
+    }
+    if (host_probe) {
+      HostProbeSummary& h = report.host_probe;
+      h.ran = true;
+      h.period_ms = 1e-6 * static_cast<double>(host_probe->period_ns());
+      h.threshold_ms = 1e-6 * static_cast<double>(host_probe->threshold_ns());
+      h.cpus = probed.cpus;
+      h.wakeups = probed.wakeups;
+      h.late_count = probed.late_count;
+      h.late_total_ms = 1e-6 * static_cast<double>(probed.late_total_ns);
+      h.max_late_ms = 1e-6 * static_cast<double>(probed.max_late_ns);
+      if (interleaved) {
+        // The pauses that fell in this server's measured turns.
+        h.late_count = 0;
+        int64_t total_ns = 0, max_ns = 0;
+        for (const LateWakeup& w : probed.late) {
+          if (!run.Measured(w.deadline_ns)) continue;
+          ++h.late_count;
+          total_ns += w.late_ns;
+          max_ns = std::max(max_ns, w.late_ns);
+        }
+        h.late_total_ms = 1e-6 * static_cast<double>(total_ns);
+        h.max_late_ms = 1e-6 * static_cast<double>(max_ns);
+      }
+      h.work_us_p50 = 1e-3 * static_cast<double>(probed.work.Quantile(0.5));
+      h.work_us_p99 = 1e-3 * static_cast<double>(probed.work.Quantile(0.99));
+    }
+    if (leg.options.server_pid > 0 && leg.server_start.ok && leg.server_end.ok) {
+      ServerUsage& u = report.server;
+      u.sampled = true;
+      u.cpu_s = leg.server_end.cpu_s - leg.server_start.cpu_s;
+      // Interleaved: over its turns, settling starts included (idle in the
+      // other's, it spends next to nothing there).
+      const double turns_s = interleaved ? turns * il.slice_s : own_s;
+      int64_t answered = report.window_answered_ok;
+      if (interleaved) {
+        absl::MutexLock lock(&run.mu);
+        answered = run.window_ok_all_turns;
+      }
+      u.cpu_cores = turns_s > 0 ? u.cpu_s / turns_s : 0;
+      u.cpu_s_per_frame = answered > 0 ? u.cpu_s / static_cast<double>(answered) : 0;
+      u.rss_mb_start = leg.server_start.rss_mb;
+      u.rss_mb_end = leg.server_end.rss_mb;
+      u.rss_mb_peak = leg.server_end.hwm_mb;
+      u.anon_huge_mb_end = leg.server_huge_mb;
     }
   }
-  std::sort(report.calibration_times_s.begin(), report.calibration_times_s.end());
-  {
-    absl::MutexLock lock(&run.mu);
-    report.errors = run.errors;
-    for (const auto& [k, v] : run.errors) report.total_errors += v;
-    report.window_sent = run.window_sent;
-    report.window_answered_ok = run.window_ok;
-    report.window_ok_tracked = run.window_ok_tracked;
-    report.window_ok_start_profile = run.window_ok_start_profile;
-    Histogram rtt_scheduled, to_server;
-    for (const RunState::Slice& slice : run.slices) {
-      rtt_scheduled.Merge(slice.rtt_scheduled);
-      to_server.Merge(slice.to_server);
-    }
-    report.rtt = LatencySummary::Of(run.rtt);
-    report.rtt_scheduled = LatencySummary::Of(rtt_scheduled);
-    report.warmup_rtt = LatencySummary::Of(run.warmup_rtt);
-    report.send_lag = LatencySummary::Of(run.send_lag);
-    report.server_time = LatencySummary::Of(run.server_time);
-    report.to_server = LatencySummary::Of(to_server);
-    report.from_server = LatencySummary::Of(run.from_server);
-    report.rtt_histogram = run.rtt;
-    report.rtt_scheduled_histogram = rtt_scheduled;
-    report.interval_s = 1e-9 * static_cast<double>(run.slice_ns);
-    const int64_t window_p99 = rtt_scheduled.Quantile(0.99);
-    for (size_t i = 0; i < run.slices.size(); ++i) {
-      const RunState::Slice& slice = run.slices[i];
-      IntervalSummary& out = report.intervals.emplace_back();
-      out.start_s = report.interval_s * static_cast<double>(i);
-      out.rtt_scheduled = LatencySummary::Of(slice.rtt_scheduled);
-      out.to_server = LatencySummary::Of(slice.to_server);
-      out.send_lag_max_ms = 1e-6 * static_cast<double>(slice.send_lag_max_ns);
-      out.server_time_max_ms = 1e-6 * static_cast<double>(slice.server_time_max_ns);
-      out.over_window_p99 = slice.rtt_scheduled.CountAbove(window_p99);
-      if (host_probe) out.host_late_max_ms = 0;
-    }
-    // The probe's late wake-ups, into the slices their deadlines fall in.
-    for (const LateWakeup& w : probed.late) {
-      if (!run.Measured(w.deadline_ns)) continue;
-      double& worst = report.intervals[run.SliceIndex(w.deadline_ns)].host_late_max_ms;
-      worst = std::max(worst, 1e-6 * static_cast<double>(w.late_ns));
-    }
-    const bool any_calibration = report.sessions_calibrating > 0;
-    report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
-  }
-  const int64_t started = run.measure_start_ns.load();
-  report.measured_window_s =
-      started == kNever ? 0 : 1e-9 * static_cast<double>(window_end_ns - window_start_ns);
-  report.warmup_used_s = started == kNever ? 0 : 1e-9 * static_cast<double>(started - t0);
-  report.window_start_monotonic_ns = started == kNever ? 0 : started;
-  if (report.measured_window_s > 0) {
-    report.offered_fps = static_cast<double>(report.window_sent) / report.measured_window_s;
-    report.achieved_fps = static_cast<double>(report.window_answered_ok) / report.measured_window_s;
-    auto cpu = [](const rusage& u) {
-      return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-             1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
-    };
-    report.loadgen_cpu_cores = (cpu(self_end) - cpu(self_start)) / report.measured_window_s;
-  }
-  if (const MachineCores cores = CoresBetween(machine_start, machine_end);
-      cores.ok && report.measured_window_s > 0) {
-    MachineUsage& m = report.machine;
-    const double w = report.measured_window_s;
-    m.sampled = true;
-    m.cpus = cores.cpus;
-    m.busy_cores = cores.busy;
-    m.steal_cores = cores.steal;
-    m.other_cores = m.busy_cores - report.loadgen_cpu_cores;
-    if (o.server_pid > 0 && server_start.ok && server_end.ok) {
-      m.other_cores -= (server_end.cpu_s - server_start.cpu_s) / w;
-    }
-    if (!kdamonds.empty()) m.kdamond_cpu_s = kdamond_end_s - kdamond_start_s;
-  }
-  if (host_probe) {
-    HostProbeSummary& h = report.host_probe;
-    h.ran = true;
-    h.period_ms = 1e-6 * static_cast<double>(host_probe->period_ns());
-    h.threshold_ms = 1e-6 * static_cast<double>(host_probe->threshold_ns());
-    h.cpus = probed.cpus;
-    h.wakeups = probed.wakeups;
-    h.late_count = probed.late_count;
-    h.late_total_ms = 1e-6 * static_cast<double>(probed.late_total_ns);
-    h.max_late_ms = 1e-6 * static_cast<double>(probed.max_late_ns);
-    h.work_us_p50 = 1e-3 * static_cast<double>(probed.work.Quantile(0.5));
-    h.work_us_p99 = 1e-3 * static_cast<double>(probed.work.Quantile(0.99));
-  }
-  if (o.server_pid > 0 && server_start.ok && server_end.ok) {
-    ServerUsage& u = report.server;
-    u.sampled = true;
-    u.cpu_s = server_end.cpu_s - server_start.cpu_s;
-    u.cpu_cores = report.measured_window_s > 0 ? u.cpu_s / report.measured_window_s : 0;
-    u.cpu_s_per_frame =
-        report.window_answered_ok > 0 ? u.cpu_s / static_cast<double>(report.window_answered_ok) : 0;
-    u.rss_mb_start = server_start.rss_mb;
-    u.rss_mb_end = server_end.rss_mb;
-    u.rss_mb_peak = server_end.hwm_mb;
-    u.anon_huge_mb_end = server_huge_mb;
-  }
-  return report;
+  return reports;
+}
+
+}  // namespace
+
+absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options) {
+  if (absl::Status s = Validate(options); !s.ok()) return s;
+  std::vector<std::unique_ptr<Leg>> legs;
+  legs.push_back(std::make_unique<Leg>(options));
+  absl::StatusOr<std::vector<LoadReport>> reports = RunLegs(options, legs, InterleaveOptions());
+  if (!reports.ok()) return reports.status();
+  return std::move(reports->front());
+}
+
+absl::StatusOr<std::vector<LoadReport>> RunInterleaved(const LoadgenOptions& options,
+                                                       const InterleaveOptions& other) {
+  if (absl::Status s = Validate(options); !s.ok()) return s;
+  if (absl::Status s = ValidateInterleave(options, other); !s.ok()) return s;
+  LoadgenOptions second = options;
+  second.target = other.target;
+  second.label = other.label;
+  second.server_pid = other.server_pid;
+  // The other server's turn comes first in every cycle.
+  std::vector<std::unique_ptr<Leg>> legs;
+  legs.push_back(std::make_unique<Leg>(second));
+  legs.push_back(std::make_unique<Leg>(options));
+  absl::StatusOr<std::vector<LoadReport>> reports = RunLegs(options, legs, other);
+  if (!reports.ok()) return reports.status();
+  std::vector<LoadReport> out;
+  out.push_back(std::move((*reports)[1]));
+  out.push_back(std::move((*reports)[0]));
+  return out;
 }
 
 }  // namespace handlift::loadgen

@@ -133,6 +133,7 @@ struct FrameRecord {
 struct ServerUsage {
   bool sampled = false;
   double cpu_s = 0;              // user + system over the measured window
+  // Interleaved: over the server's turns, their settling starts included.
   double cpu_s_per_frame = 0;    // cpu_s / answered frames in the window
   double cpu_cores = 0;          // cpu_s / window length
   double rss_mb_start = 0, rss_mb_end = 0, rss_mb_peak = 0;  // VmRSS, VmHWM
@@ -164,12 +165,44 @@ struct HostProbeSummary {
   int64_t late_count = 0;    // at least threshold_ms late
   double late_total_ms = 0;  // their lateness summed
   double max_late_ms = 0;    // of every wake-up
+  // Interleaved (InterleaveSummary), the three figures above are of the
+  // wake-ups due in this server's measured turns, and max_late_ms only of
+  // those at least threshold_ms late (0: none was); the rest are the span's.
   // The probe's fixed work unit (HostProbeResult::work), microseconds.
   double work_us_p50 = 0, work_us_p99 = 0;
 };
 
+// A second server measured in the same run as LoadgenOptions::target
+// (RunInterleaved): the generator keeps both sets of sessions open and
+// sends the one schedule to each server in turn, slice_s at a time, so that
+// both are measured while the machine is the same. On this machine the
+// host's speed drifts over tens of seconds, by more than the lift's cost:
+// windows measured one after the other compare two different machines
+// (docs/performance.md, session 23).
+struct InterleaveOptions {
+  std::string target;          // host:port of the other server (normally the echo)
+  std::string label = "echo";  // names its report
+  int server_pid = 0;          // as LoadgenOptions::server_pid, for the other server
+  double slice_s = 5;          // how long each server's turn lasts
+  // The first settle_s of every turn is not measured, for either server:
+  // the streams of a server idle for slice_s start again on cold caches and
+  // sleeping threads, which continuous traffic never does.
+  double settle_s = 0.1;
+};
+
+// How a report's window was shared with another server's (RunInterleaved).
+struct InterleaveSummary {
+  bool on = false;
+  std::string with_label, with_target;  // the other server
+  double slice_s = 0, settle_s = 0;
+  int turns = 0;      // this server's turns in the measured window (the other's as many)
+  int position = 0;   // 0: this server's turn comes first in every pair of turns
+  double span_s = 0;  // the measured window from its first turn's start to the last's end
+};
+
 struct LoadReport {
   LoadgenOptions options;
+  InterleaveSummary interleave;
   std::string server_mode;  // "echo" if every session answered with lift_time_us 0 and no calibration
   double measured_window_s = 0;
   double warmup_used_s = 0;  // when the measured window started, s after the first frame
@@ -180,6 +213,11 @@ struct LoadReport {
   int64_t frames_sent = 0;        // whole run
   int64_t frames_answered = 0;    // whole run, any status
   int64_t window_sent = 0;        // scheduled inside the measured window
+  // Interleaved: scheduled inside the window's span but in the other
+  // server's turns. 0 unless the turns are broken: the open loop sends each
+  // frame to the server whose turn it is, the closed loop refills only in its
+  // own.
+  int64_t window_sent_off_turn = 0;
   int64_t window_answered_ok = 0;
   // Of those: lifted by tracking the previous pose (POSE_FLAG_TRACKED; the
   // cheap path), and lifted with the default start profile because the
@@ -236,6 +274,21 @@ struct LoadReport {
 // option); Unavailable if no session could be opened. Per-frame and
 // per-session failures are counted in the report, not returned.
 absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options);
+
+// The same load against two servers in one run, their turns interleaved
+// (InterleaveOptions): `options` describes the load and the first server,
+// `other` the second, which gets the same synthetic users. Each server's
+// measured turns add up to at least options.duration_s; the warm-up
+// (options.warmup_s, warmup_until_calibrated for whichever server
+// calibrates) alternates too, and the window starts with the other
+// server's turn. Reports: [0] for options.target, [1] for other.target. In
+// both, the machine's, the generator's and the host probe's figures cover
+// the whole span (both servers' turns), and measured_window_s is the
+// server's own measured time. Errors: as RunLoad(); InvalidArgument also for
+// a bad InterleaveOptions (naming the option), the same target twice, or
+// options.ramp_s > 0.
+absl::StatusOr<std::vector<LoadReport>> RunInterleaved(const LoadgenOptions& options,
+                                                       const InterleaveOptions& other);
 
 // The human summary, and the report as JSON (nlohmann; stable keys,
 // documented in docs/performance.md). `baseline`, if given, is another

@@ -65,6 +65,20 @@ round-trip latency, throughput, drops, errors and calibration times.
                             window's start; 64 bytes of memory per frame while running)
   --baseline PATH           a JSON report of the echo server from the same run: adds
                             the service / echo ratios
+  --interleave-target HOST:PORT
+                            a second server (normally the echo) measured in the same
+                            run: both sets of sessions stay open and the one schedule
+                            goes to each server in turn, so both are measured on the
+                            same machine (its speed drifts over tens of seconds here).
+                            Each server gets --duration of measured turns; its report
+                            has the ratios to the other's. Not with --baseline or --ramp
+  --interleave-label NAME   names the second server's report (default echo)
+  --interleave-server-pid PID  as --server-pid, for the second server
+  --interleave-json PATH    write the second server's report as JSON
+  --interleave-frames-csv PATH  as --frames-csv, for the second server
+  --interleave-slice S      how long each server's turn lasts (default 5)
+  --interleave-settle S     the first S of every turn is not measured (default 0.1):
+                            streams idle for a turn start again on cold caches
   --fail-on-errors          exit 3 if any error was counted
 Exit codes: 0 ok, 1 the run failed, 2 usage error, 3 errors counted (--fail-on-errors).
 )";
@@ -94,7 +108,8 @@ int main(int argc, char** argv) {
   // lock-order cycles under a global lock unless told not to.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   LoadgenOptions o;
-  std::string json_path, baseline_path, frames_csv_path;
+  handlift::loadgen::InterleaveOptions il;
+  std::string json_path, baseline_path, frames_csv_path, il_json_path, il_frames_csv_path;
   bool fail_on_errors = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -186,12 +201,35 @@ int main(int argc, char** argv) {
       o.record_frames = true;
     } else if (a == "--baseline") {
       baseline_path = v;
+    } else if (a == "--interleave-target") {
+      il.target = v;
+    } else if (a == "--interleave-label") {
+      il.label = v;
+    } else if (a == "--interleave-server-pid") {
+      ok = integer(&il.server_pid);
+    } else if (a == "--interleave-json") {
+      il_json_path = v;
+    } else if (a == "--interleave-frames-csv") {
+      il_frames_csv_path = v;
+      o.record_frames = true;
+    } else if (a == "--interleave-slice") {
+      ok = dbl(&il.slice_s);
+    } else if (a == "--interleave-settle") {
+      ok = dbl(&il.settle_s);
     } else {
       return UsageError("unknown option " + a);
     }
     if (!ok) return UsageError(a + ": bad value '" + v + "'");
   }
 
+  const bool interleaved = !il.target.empty();
+  if (interleaved && !baseline_path.empty()) {
+    return UsageError(
+        "--baseline: not with --interleave-target (the other server is the baseline)");
+  }
+  if (!interleaved && (!il_json_path.empty() || !il_frames_csv_path.empty())) {
+    return UsageError("--interleave-json/--interleave-frames-csv: need --interleave-target");
+  }
   std::optional<handlift::loadgen::LoadReport> baseline;
   if (!baseline_path.empty()) {
     std::string text;
@@ -207,6 +245,42 @@ int main(int argc, char** argv) {
     baseline = *std::move(b);
   }
 
+  auto write = [](const std::string& path, const std::string& text) {
+    std::ofstream f(path);
+    f << text;
+    if (f) return true;
+    std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", path.c_str());
+    return false;
+  };
+  if (interleaved) {
+    auto reports = handlift::loadgen::RunInterleaved(o, il);
+    if (!reports.ok()) {
+      const bool usage = reports.status().code() == absl::StatusCode::kInvalidArgument;
+      std::fprintf(stderr, "handlift-loadgen: %s\n",
+                   std::string(reports.status().message()).c_str());
+      return usage ? 2 : 1;
+    }
+    const handlift::loadgen::LoadReport& mine = (*reports)[0];
+    const handlift::loadgen::LoadReport& other = (*reports)[1];
+    std::fputs(handlift::loadgen::HumanSummary(other).c_str(), stdout);
+    std::fputs(handlift::loadgen::HumanSummary(mine, &other).c_str(), stdout);
+    if (!json_path.empty() && !write(json_path, handlift::loadgen::ReportJson(mine, &other))) {
+      return 1;
+    }
+    if (!il_json_path.empty() && !write(il_json_path, handlift::loadgen::ReportJson(other))) {
+      return 1;
+    }
+    if (!frames_csv_path.empty() && !write(frames_csv_path, handlift::loadgen::FramesCsv(mine))) {
+      return 1;
+    }
+    if (!il_frames_csv_path.empty() &&
+        !write(il_frames_csv_path, handlift::loadgen::FramesCsv(other))) {
+      return 1;
+    }
+    if (fail_on_errors && mine.total_errors + other.total_errors > 0) return 3;
+    return 0;
+  }
+
   auto report = handlift::loadgen::RunLoad(o);
   if (!report.ok()) {
     const bool usage = report.status().code() == absl::StatusCode::kInvalidArgument;
@@ -215,21 +289,11 @@ int main(int argc, char** argv) {
   }
   const auto* base = baseline ? &*baseline : nullptr;
   std::fputs(handlift::loadgen::HumanSummary(*report, base).c_str(), stdout);
-  if (!json_path.empty()) {
-    std::ofstream f(json_path);
-    f << handlift::loadgen::ReportJson(*report, base);
-    if (!f) {
-      std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", json_path.c_str());
-      return 1;
-    }
+  if (!json_path.empty() && !write(json_path, handlift::loadgen::ReportJson(*report, base))) {
+    return 1;
   }
-  if (!frames_csv_path.empty()) {
-    std::ofstream f(frames_csv_path);
-    f << handlift::loadgen::FramesCsv(*report);
-    if (!f) {
-      std::fprintf(stderr, "handlift-loadgen: %s: cannot write\n", frames_csv_path.c_str());
-      return 1;
-    }
+  if (!frames_csv_path.empty() && !write(frames_csv_path, handlift::loadgen::FramesCsv(*report))) {
+    return 1;
   }
   if (fail_on_errors && report->total_errors > 0) return 3;
   return 0;

@@ -182,6 +182,19 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
       o.read_with_write ? ", reads armed with writes" : ", reads re-armed at once");
   absl::StrAppendFormat(&s, "  warm-up %.1f s, measured window %.1f s, load average %.2f -> %.2f\n",
                         r.warmup_used_s, r.measured_window_s, r.loadavg_start, r.loadavg_end);
+  if (const InterleaveSummary& il = r.interleave; il.on) {
+    absl::StrAppendFormat(&s,
+                          "  interleaved with [%s] %s: %d turns of %g s each, %s, the first %g s "
+                          "of every turn not measured; span %.1f s (the machine's, the "
+                          "generator's and the probe's figures below are the span's)\n",
+                          il.with_label, il.with_target, il.turns, il.slice_s,
+                          il.position == 0 ? "this server's first" : "the other's first",
+                          il.settle_s, il.span_s);
+    if (r.window_sent_off_turn > 0) {
+      absl::StrAppendFormat(&s, "  BROKEN TURNS: %d frames were sent in the other's turns\n",
+                            r.window_sent_off_turn);
+    }
+  }
   absl::StrAppendFormat(&s, "  throughput: offered %.0f frames/s, achieved %.0f frames/s (OK replies)\n",
                         r.offered_fps, r.achieved_fps);
   s += "  round-trip latency (measured window):\n";
@@ -286,16 +299,33 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   std::vector<std::string> out;
   const std::string this_label = LabelOf(r, "this run");
   const std::string baseline_label = LabelOf(baseline, "baseline");
+  // Interleaved with each other, the two reports share the machine's
+  // figures (the span's); the probe's late wake-ups are each one's own.
+  const bool shared_span = r.interleave.on && baseline.interleave.on &&
+                           r.interleave.with_target == baseline.options.target &&
+                           baseline.interleave.with_target == r.options.target;
+  if (r.interleave.on != baseline.interleave.on || (r.interleave.on && !shared_span)) {
+    out.push_back(absl::StrFormat(
+        "the two windows were not interleaved with each other (%s: %s, %s: %s)", this_label,
+        r.interleave.on ? "interleaved with " + r.interleave.with_target : "on its own",
+        baseline_label,
+        baseline.interleave.on ? "interleaved with " + baseline.interleave.with_target
+                               : "on its own"));
+  }
   const LoadReport* both[2] = {&r, &baseline};
   for (const LoadReport* x : both) {
     const std::string& label = x == &r ? this_label : baseline_label;
     if (x->host_probe.ran && x->host_probe.max_late_ms >= kHostPauseMs) {
-      out.push_back(absl::StrFormat("the %s window had a host pause of %.1f ms", label,
+      out.push_back(absl::StrFormat("the %s %s had a host pause of %.1f ms", label,
+                                    x->interleave.on ? "turns" : "window",
                                     x->host_probe.max_late_ms));
     }
+    if (shared_span && x == &baseline) continue;
     if (x->machine.sampled && x->machine.other_cores >= kOtherCores) {
-      out.push_back(absl::StrFormat("the %s window had %.2f cores of other processes", label,
-                                    x->machine.other_cores));
+      out.push_back(
+          absl::StrFormat("%s had %.2f cores of other processes",
+                          shared_span ? "the interleaved span" : "the " + label + " window",
+                          x->machine.other_cores));
     }
   }
   if (!r.loadgen_cpus.empty() && !baseline.loadgen_cpus.empty() &&
@@ -384,6 +414,12 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                   {"host_probe_ms", o.host_probe_ms},
                   {"host_probe_threshold_ms", o.host_probe_threshold_ms},
                   {"cpus", o.cpus}};
+  if (const InterleaveSummary& il = r.interleave; il.on) {
+    j["interleave"] = {{"with_label", il.with_label}, {"with_target", il.with_target},
+                       {"slice_s", il.slice_s},       {"settle_s", il.settle_s},
+                       {"turns", il.turns},           {"position", il.position},
+                       {"span_s", il.span_s}};
+  }
   j["sessions_opened"] = r.sessions_opened;
   j["warmup_used_s"] = r.warmup_used_s;
   j["window_start_monotonic_ns"] = r.window_start_monotonic_ns;
@@ -393,6 +429,7 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
   j["frames"] = {{"sent", r.frames_sent},
                  {"answered", r.frames_answered},
                  {"window_sent", r.window_sent},
+                 {"window_sent_off_turn", r.window_sent_off_turn},
                  {"window_answered_ok", r.window_answered_ok},
                  {"window_ok_tracked", r.window_ok_tracked},
                  {"window_ok_start_profile", r.window_ok_start_profile},
@@ -467,6 +504,17 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
     const json j = json::parse(text);
     LoadReport r;
     r.options.label = j.value("label", std::string());
+    r.options.target = j.at("options").value("target", std::string());
+    if (const auto il = j.find("interleave"); il != j.end() && il->is_object()) {
+      r.interleave.on = true;
+      r.interleave.with_label = il->value("with_label", std::string());
+      r.interleave.with_target = il->value("with_target", std::string());
+      r.interleave.slice_s = il->value("slice_s", 0.0);
+      r.interleave.settle_s = il->value("settle_s", 0.0);
+      r.interleave.turns = il->value("turns", 0);
+      r.interleave.position = il->value("position", 0);
+      r.interleave.span_s = il->value("span_s", 0.0);
+    }
     r.options.mode = j.at("options").value("mode", std::string("open")) == "closed"
                          ? Mode::kClosedLoop
                          : Mode::kOpenLoop;

@@ -358,6 +358,166 @@ TEST(LoadgenSmokeTest, ConfinedToOneCpuEveryThreadRunsThereAndGetsItsCpusBack) {
   EXPECT_EQ(back->machine_cpus, *all);
 }
 
+// Every measured frame of `r` (interleaved, position `position` of two
+// turns of slice_s) was scheduled in its own turn, after the turn's settling
+// start.
+void ExpectFramesInOwnTurns(const LoadReport& r) {
+  const int64_t slice = static_cast<int64_t>(r.interleave.slice_s * 1e9);
+  const int64_t settle = static_cast<int64_t>(r.interleave.settle_s * 1e9);
+  const int64_t from = r.interleave.position * slice + settle;
+  const int64_t to = (r.interleave.position + 1) * slice;
+  ASSERT_FALSE(r.frames.empty());
+  for (const FrameRecord& f : r.frames) {
+    const int64_t offset = f.scheduled_ns % (2 * slice);
+    ASSERT_GE(offset, from) << r.options.label << " frame " << f.session << "/" << f.seq;
+    ASSERT_LT(offset, to) << r.options.label << " frame " << f.session << "/" << f.seq;
+  }
+}
+
+// One open-loop schedule shared by the service and the echo in turns: each
+// is measured only in its own turns, less their settling starts, for the
+// measured time asked; both get every frame of their turns answered, the
+// service calibrates everyone, and each report names the other.
+TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
+  SpawnedServer service({});
+  SpawnedServer echo({"--echo"});
+  ASSERT_GT(service.port(), 0);
+  ASSERT_GT(echo.port(), 0);
+  LoadgenOptions o = Smoke(service);
+  o.label = "service";
+  o.record_frames = true;
+  InterleaveOptions il;
+  il.target = "127.0.0.1:" + std::to_string(echo.port());
+  il.server_pid = echo.pid();
+  il.slice_s = 1;
+  il.settle_s = 0.1;
+  auto reports = RunInterleaved(o, il);
+  ASSERT_TRUE(reports.ok()) << reports.status();
+  ASSERT_EQ(reports->size(), 2u);
+  const LoadReport& s = (*reports)[0];
+  const LoadReport& e = (*reports)[1];
+  SCOPED_TRACE(HumanSummary(e) + HumanSummary(s, &e));
+  EXPECT_EQ(s.options.target, o.target);
+  EXPECT_EQ(e.options.target, il.target);
+  EXPECT_EQ(e.options.label, "echo");
+  EXPECT_EQ(s.server_mode, "service");
+  EXPECT_EQ(e.server_mode, "echo");
+  EXPECT_EQ(s.total_errors + e.total_errors, 0);
+  EXPECT_EQ(s.sessions_calibrated, 4);
+  EXPECT_EQ(e.sessions_calibrating, 0);
+  EXPECT_EQ(s.window_ok_start_profile, 0);
+  // At least 2 s of measured time in 0.9 s measured turns: 3 turns each,
+  // the echo's first, a 6 s span.
+  for (const LoadReport* r : {&s, &e}) {
+    EXPECT_TRUE(r->interleave.on);
+    EXPECT_EQ(r->interleave.turns, 3);
+    EXPECT_NEAR(r->measured_window_s, 2.7, 1e-9);
+    EXPECT_NEAR(r->interleave.span_s, 6.0, 0.3);
+    EXPECT_EQ(r->window_sent_off_turn, 0);
+    // 4 x 30 Hz over its own measured time, all answered.
+    EXPECT_NEAR(r->offered_fps, 120, 15);
+    EXPECT_EQ(r->window_answered_ok, r->window_sent);
+    EXPECT_EQ(r->frames_unanswered_at_end, 0);
+    EXPECT_EQ(static_cast<int64_t>(r->frames.size()), r->window_sent);
+    ExpectFramesInOwnTurns(*r);
+    EXPECT_TRUE(r->server.sampled);
+    EXPECT_GT(r->server.cpu_s_per_frame, 0);
+    // Its own turns' 1 s slices only, one a turn.
+    ASSERT_EQ(r->intervals.size(), 3u);
+    for (size_t k = 0; k < 3; ++k) {
+      EXPECT_DOUBLE_EQ(r->intervals[k].start_s, 2.0 * k + r->interleave.position);
+    }
+  }
+  EXPECT_EQ(e.interleave.position, 0);
+  EXPECT_EQ(s.interleave.position, 1);
+  EXPECT_EQ(s.interleave.with_target, il.target);
+  EXPECT_EQ(s.interleave.with_label, "echo");
+  EXPECT_EQ(e.interleave.with_label, "service");
+  EXPECT_EQ(s.window_start_monotonic_ns, e.window_start_monotonic_ns);
+  // Same span: the machine's figures are shared.
+  EXPECT_DOUBLE_EQ(s.machine.busy_cores, e.machine.busy_cores);
+  EXPECT_DOUBLE_EQ(s.loadgen_cpu_cores, e.loadgen_cpu_cores);
+  EXPECT_NE(HumanSummary(s).find("interleaved with [echo] " + il.target + ": 3 turns of 1 s"),
+            std::string::npos);
+
+  // The reports read back as interleaved with each other, which is no
+  // caution; against a report measured on its own, it is.
+  auto s_back = ParseReportJson(ReportJson(s, &e), "service.json");
+  auto e_back = ParseReportJson(ReportJson(e), "echo.json");
+  ASSERT_TRUE(s_back.ok()) << s_back.status();
+  ASSERT_TRUE(e_back.ok()) << e_back.status();
+  EXPECT_TRUE(s_back->interleave.on);
+  EXPECT_EQ(s_back->interleave.with_target, il.target);
+  EXPECT_EQ(s_back->interleave.turns, 3);
+  for (const std::string& c : ComparabilityCautions(*s_back, *e_back)) {
+    EXPECT_EQ(c.find("not interleaved"), std::string::npos) << c;
+  }
+  LoadReport alone = *e_back;
+  alone.interleave = InterleaveSummary();
+  const std::vector<std::string> mixed = ComparabilityCautions(*s_back, alone);
+  ASSERT_FALSE(mixed.empty());
+  EXPECT_EQ(mixed[0],
+            "the two windows were not interleaved with each other (service: interleaved with " +
+                il.target + ", echo: on its own)");
+}
+
+// Closed loop in turns between two echo servers: out of its turns a
+// server's windows are not refilled, so nothing is sent to it then, and in
+// them it runs at full speed.
+TEST(LoadgenSmokeTest, InterleavedClosedLoopSendsOnlyInEachServersTurns) {
+  SpawnedServer first({"--echo"});
+  SpawnedServer second({"--echo"});
+  ASSERT_GT(first.port(), 0);
+  ASSERT_GT(second.port(), 0);
+  LoadgenOptions o = Smoke(first);
+  o.mode = Mode::kClosedLoop;
+  o.window = 2;
+  o.warmup_until_calibrated = false;
+  o.label = "first";
+  o.record_frames = true;
+  InterleaveOptions il;
+  il.target = "127.0.0.1:" + std::to_string(second.port());
+  il.label = "second";
+  il.server_pid = second.pid();
+  il.slice_s = 0.5;
+  il.settle_s = 0.05;
+  auto reports = RunInterleaved(o, il);
+  ASSERT_TRUE(reports.ok()) << reports.status();
+  for (const LoadReport& r : *reports) {
+    SCOPED_TRACE(HumanSummary(r));
+    EXPECT_EQ(r.total_errors, 0);
+    EXPECT_EQ(r.server_mode, "echo");
+    EXPECT_EQ(r.interleave.turns, 5);  // ceil(2 / 0.45)
+    EXPECT_EQ(r.window_sent_off_turn, 0);
+    EXPECT_GT(r.achieved_fps, 200);
+    EXPECT_EQ(r.frames_unanswered_at_end, 0);
+    ExpectFramesInOwnTurns(r);
+  }
+}
+
+TEST(LoadgenSmokeTest, BadInterleaveOptionsAreNamed) {
+  LoadgenOptions o;
+  InterleaveOptions il;
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("--interleave-target: empty"),
+            std::string::npos);
+  il.target = o.target;
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("interleaving needs two servers"),
+            std::string::npos);
+  il.target = "127.0.0.1:1";
+  il.slice_s = 0.1;
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("--interleave-slice"), std::string::npos);
+  il.slice_s = 2;
+  il.settle_s = 1.5;
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("--interleave-settle"),
+            std::string::npos);
+  il.settle_s = 0.1;
+  o.ramp_s = 1;
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("--ramp"), std::string::npos);
+  o.ramp_s = 0;
+  o.sessions = 0;  // the load's own options first
+  EXPECT_NE(RunInterleaved(o, il).status().message().find("--sessions"), std::string::npos);
+}
+
 TEST(LoadgenSmokeTest, BadOptionsAreNamed) {
   LoadgenOptions o;
   o.sessions = 0;
