@@ -4,16 +4,25 @@
 # messages, answered without lifting) on 127.0.0.1, runs handlift-loadgen
 # against it, stops it; then starts handlift-server normally, runs the same
 # load with the echo report as the baseline, stops it; and prints
-# service / echo for throughput and latency. Servers listen on 127.0.0.1 only
-# (ephemeral ports) with a memory store; every step is bounded in time.
+# service / echo for throughput and latency. With --interleave, both servers
+# run at once and one generator run sends the schedule to each in turns of
+# LOADTEST_INTERLEAVE_SLICE s (default 5; the first LOADTEST_INTERLEAVE_SETTLE
+# s, default 0.1, of every turn not measured), so the two are measured on the
+# same machine: here its speed drifts over tens of seconds, and two windows
+# one after the other compare two machines (docs/performance.md, session 23).
+# Servers listen on 127.0.0.1 only (ephemeral ports) with a memory store;
+# every step is bounded in time.
 #
 # Usage: scripts/loadtest.sh [--scenario open|closed|all] [--quick] [--pairs N]
-#            [--out DIR]
+#            [--interleave|--sequential] [--out DIR]
 #   open    200 sessions x 60 Hz, open loop, 60 s measured after every session
 #           has calibrated (acceptance 1: 0 errors, p99 <= 1.5 x echo p99)
 #   closed  256 sessions, closed loop, 1 frame in flight each, 30 s measured
 #           (acceptance 2: service frames/s >= 0.6 x echo frames/s)
 #   --quick  10 s windows (a check of the script, not a measurement)
+#   --interleave  each pair in one interleaved run (NAME.txt; the reports
+#           NAME-{echo,service}.json as before); --sequential: echo, then
+#           service (the default)
 #   --pairs N  N echo/service pairs of each scenario, the scenarios taken in
 #           turn (open 1, closed 1, open 2, ...), and a last line per scenario
 #           with the median ratio, its range and how many pairs met the
@@ -48,12 +57,17 @@ scenario=all
 quick=0
 pairs=1
 out=$root/loadtest-out
+interleave=0
+interleave_slice=${LOADTEST_INTERLEAVE_SLICE:-5}
+interleave_settle=${LOADTEST_INTERLEAVE_SETTLE:-0.1}
 while (($#)); do
   case "$1" in
     --scenario) scenario=${2:?}; shift 2 ;;
     --quick) quick=1; shift ;;
     --pairs) pairs=${2:?}; shift 2 ;;
     --out) out=${2:?}; shift 2 ;;
+    --interleave) interleave=1; shift ;;
+    --sequential) interleave=0; shift ;;
     -h|--help) sed -n '2,/^set -euo pipefail/{/^#/p}' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "loadtest: unknown argument $1" >&2; exit 2 ;;
   esac
@@ -98,20 +112,26 @@ if ((quick)); then open_duration=10; closed_duration=10; fi
 
 server_pid=""
 server_port=""
-stop_server() {
-  [ -n "$server_pid" ] || return 0
-  kill -TERM "$server_pid" 2>/dev/null || true
-  for _ in $(seq 1 300); do  # 30 s to drain
-    kill -0 "$server_pid" 2>/dev/null || break
-    sleep 0.1
+server_pids=()
+# Stops every server started, each given 30 s to drain.
+stop_servers() {
+  local pid
+  for pid in "${server_pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+  for pid in "${server_pids[@]}"; do
+    for _ in $(seq 1 300); do
+      kill -0 "$pid" 2>/dev/null || break
+      sleep 0.1
+    done
+    kill -KILL "$pid" 2>/dev/null || true
+    wait "$pid" 2>/dev/null || true
   done
-  kill -KILL "$server_pid" 2>/dev/null || true
-  wait "$server_pid" 2>/dev/null || true
+  server_pids=()
   server_pid=""
 }
-trap stop_server EXIT
+trap stop_servers EXIT
 
-# start_server LOG [extra flags]: sets server_pid and server_port.
+# start_server LOG [extra flags]: sets server_pid and server_port (the
+# servers started before it keep running until stop_servers).
 start_server() {
   local log=$1; shift
   if [ "${LOADTEST_DROP_CACHES:-0}" = 1 ]; then
@@ -121,6 +141,7 @@ start_server() {
   "$server_bin" --listen 127.0.0.1:0 --metrics-listen '' --store memory --max-sessions 1024 \
     --idle-timeout 120s --workers "$workers" --log-level warn "$@" >"$log" 2>&1 &
   server_pid=$!
+  server_pids+=("$server_pid")
   server_port=""
   for _ in $(seq 1 200); do  # 20 s to start
     server_port=$(sed -n 's/^listening on 127\.0\.0\.1:\([0-9]*\).*/\1/p' "$log" | head -n1)
@@ -148,7 +169,7 @@ run_pair() {
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label echo \
     --json "$out/$name-echo.json" "${cpus_flag[@]}" "${echo_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
-  stop_server
+  stop_servers
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
   start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
@@ -158,20 +179,48 @@ run_pair() {
     --warmup-until-calibrated --warmup-max "$warmup_max" "${service_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} |
     tee "$out/$name-service.txt"
-  stop_server
+  stop_servers
+}
+
+# run_interleaved NAME [loadgen flags]: the echo and the service both up, one
+# generator run sending the schedule to each in turn (--interleave-target).
+run_interleaved() {
+  local name=$1; shift
+  local frames=()
+  if [ "${LOADTEST_FRAMES:-0}" = 1 ]; then
+    frames=(--interleave-frames-csv "$out/$name-echo-frames.csv"
+      --frames-csv "$out/$name-service-frames.csv")
+  fi
+  echo "== $name: echo and service interleaved, turns of ${interleave_slice} s" \
+    "(load average: $(cut -d' ' -f1-3 /proc/loadavg))"
+  start_server "$out/$name-echo-server.log" --echo
+  local echo_pid=$server_pid echo_port=$server_port
+  # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
+  start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
+  # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
+  "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
+    --interleave-target "127.0.0.1:$echo_port" --interleave-server-pid "$echo_pid" \
+    --interleave-label echo --interleave-slice "$interleave_slice" \
+    --interleave-settle "$interleave_settle" \
+    --json "$out/$name-service.json" --interleave-json "$out/$name-echo.json" "${cpus_flag[@]}" \
+    --warmup-until-calibrated --warmup-max "$warmup_max" "${frames[@]}" "$@" \
+    ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name.txt"
+  stop_servers
 }
 
 # The reports' name for pair K of scenario NAME: NAME with one pair,
 # NAME-K with more; pair_names NAME lists them all.
 pair_name() { if ((pairs == 1)); then echo "$1"; else echo "$1-$2"; fi; }
 pair_names() { for k in $(seq 1 "$pairs"); do pair_name "$1" "$k"; done; }
+run=run_pair
+((interleave)) && run=run_interleaved
 for k in $(seq 1 "$pairs"); do
   if [ "$scenario" = open ] || [ "$scenario" = all ]; then
-    run_pair "$(pair_name open "$k")" --mode open --sessions "$open_sessions" --rate "$rate" \
+    $run "$(pair_name open "$k")" --mode open --sessions "$open_sessions" --rate "$rate" \
       --duration "$open_duration" --warmup 5
   fi
   if [ "$scenario" = closed ] || [ "$scenario" = all ]; then
-    run_pair "$(pair_name closed "$k")" --mode closed --sessions "$closed_sessions" --window "$window" \
+    $run "$(pair_name closed "$k")" --mode closed --sessions "$closed_sessions" --window "$window" \
       --duration "$closed_duration" --warmup 5
   fi
 done
@@ -207,6 +256,10 @@ def placement(x):
     g, m = x.get("loadgen_cpus", []), x.get("machine_cpus", [])
     return "anywhere" if g == m else f"CPU {','.join(map(str, g))} of {','.join(map(str, m))}"
 print(f"{'':6s} generator: service {placement(r)}; echo {placement(e)}")
+if "interleave" in r:
+    i = r["interleave"]
+    print(f"{'':6s} interleaved: {i['turns']} turns of {i['slice_s']:g} s each, the first "
+          f"{i['settle_s']:g} s of each not measured, over {i['span_s']:.0f} s")
 # The loadgen's reasons to doubt this ratio (ComparabilityCautions).
 for c in b.get("cautions", []):
     print(f"{'':6s} caution: {c}")
