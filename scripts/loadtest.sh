@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
 # Load test of handlift-server against its own echo baseline, in one run:
 # for each scenario, starts handlift-server --echo (the same gRPC service and
-# messages, answered without lifting) on 127.0.0.1, runs handlift-loadgen
-# against it, stops it; then starts handlift-server normally, runs the same
-# load with the echo report as the baseline, stops it; and prints
-# service / echo for throughput and latency. With --interleave, both servers
-# run at once and one generator run sends the schedule to each in turns of
+# messages, answered without lifting) and handlift-server on 127.0.0.1, runs
+# handlift-loadgen once, sending the schedule to each server in turns of
 # LOADTEST_INTERLEAVE_SLICE s (default 5; the first LOADTEST_INTERLEAVE_SETTLE
-# s, default 0.1, of every turn not measured), so the two are measured on the
-# same machine: here its speed drifts over tens of seconds, and two windows
-# one after the other compare two machines (docs/performance.md, session 23).
+# s, default 0.1, of every turn not measured), stops them, and prints
+# service / echo for throughput and latency. Interleaved, both are measured
+# on the same machine: here its speed drifts over tens of seconds, and two
+# windows one after the other compare two machines (docs/performance.md,
+# session 23). --sequential runs the echo's window, then the service's, each
+# server alone (the only way before session 23).
 # Servers listen on 127.0.0.1 only (ephemeral ports) with a memory store;
 # every step is bounded in time.
 #
@@ -20,9 +20,10 @@
 #   closed  256 sessions, closed loop, 1 frame in flight each, 30 s measured
 #           (acceptance 2: service frames/s >= 0.6 x echo frames/s)
 #   --quick  10 s windows (a check of the script, not a measurement)
-#   --interleave  each pair in one interleaved run (NAME.txt; the reports
-#           NAME-{echo,service}.json as before); --sequential: echo, then
-#           service (the default)
+#   --sequential  each pair as two runs, the echo's then the service's, with
+#           the echo report as the service's --baseline (NAME-echo.txt,
+#           NAME-service.txt); --interleave (the default): one interleaved run
+#           (NAME.txt); the reports are NAME-{echo,service}.json either way
 #   --pairs N  N echo/service pairs of each scenario, the scenarios taken in
 #           turn (open 1, closed 1, open 2, ...), and a last line per scenario
 #           with the median ratio, its range and how many pairs met the
@@ -57,7 +58,7 @@ scenario=all
 quick=0
 pairs=1
 out=$root/loadtest-out
-interleave=0
+interleave=1
 interleave_slice=${LOADTEST_INTERLEAVE_SLICE:-5}
 interleave_settle=${LOADTEST_INTERLEAVE_SETTLE:-0.1}
 while (($#)); do
