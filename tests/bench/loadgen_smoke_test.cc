@@ -656,6 +656,37 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
   EXPECT_NE(ReportJson(service, &echo).find("\"cautions\""), std::string::npos);
 }
 
+// Two reports interleaved with each other share the span's machine figures:
+// other processes are named once, for the span; each one's host pauses are
+// its own turns'. Interleaved with a third server, or one interleaved and one
+// not, is a caution of its own.
+TEST(ComparabilityTest, InterleavedReportsShareTheSpanAndMustBeInterleavedWithEachOther) {
+  LoadReport service = QuietWindow("service");
+  LoadReport echo = QuietWindow("echo");
+  service.options.target = "127.0.0.1:1";
+  echo.options.target = "127.0.0.1:2";
+  service.interleave.on = echo.interleave.on = true;
+  service.interleave.with_target = echo.options.target;
+  echo.interleave.with_target = service.options.target;
+  EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
+  service.machine.other_cores = echo.machine.other_cores = 0.18;
+  std::vector<std::string> c = ComparabilityCautions(service, echo);
+  ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
+  EXPECT_EQ(c[0], "the interleaved span had 0.18 cores of other processes");
+  service.machine.other_cores = echo.machine.other_cores = 0.02;
+  service.host_probe.max_late_ms = 25;
+  c = ComparabilityCautions(service, echo);
+  ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
+  EXPECT_EQ(c[0], "the service turns had a host pause of 25.0 ms");
+  service.host_probe.max_late_ms = 2.5;
+  echo.interleave.with_target = "127.0.0.1:3";
+  c = ComparabilityCautions(service, echo);
+  ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
+  EXPECT_EQ(c[0],
+            "the two windows were not interleaved with each other (service: interleaved with "
+            "127.0.0.1:2, echo: interleaved with 127.0.0.1:3)");
+}
+
 TEST(HistogramTest, QuantilesAreWithinOneBucket) {
   Histogram h;
   for (int64_t v = 1; v <= 100000; ++v) h.Record(v * 1000);  // 1 us .. 100 ms
