@@ -144,15 +144,12 @@ struct RunState {
   std::atomic<bool> stop_sending{false};
   // Interleaved (InterleaveOptions): this server's turns are the
   // turn_ns-long turns from turn_origin_ns on whose index is `leg` modulo
-  // `legs`. Out of them a closed loop does not refill its window (the turn's
-  // start primes it again). Set before the first frame.
-  std::atomic<int64_t> turn_origin_ns{0}, turn_ns{0};
+  // `legs`, the first settle_ns of each not measured. Out of them a closed
+  // loop does not refill its window (the turn's start primes it again). Set
+  // before the first frame; turn_ns 0: not interleaved.
+  std::atomic<int64_t> turn_origin_ns{0}, turn_ns{0}, settle_ns{0};
   int leg = 0, legs = 1;
   std::atomic<int> calibrations_open{0};  // sessions still CALIBRATING
-  // Interleaved runs (InterleaveOptions): of the window, only the offsets
-  // [turn_from_ns, turn_to_ns) of every cycle_ns from its start are this
-  // server's measured time. 0: all of it.
-  int64_t cycle_ns = 0, turn_from_ns = 0, turn_to_ns = 0;
 
   absl::Mutex mu;
   Histogram rtt ABSL_GUARDED_BY(mu);
@@ -183,21 +180,30 @@ struct RunState {
   int64_t slice_ns = 1'000'000'000;
   std::vector<Slice> slices ABSL_GUARDED_BY(mu);
 
+  // Interleaved, from turn_origin_ns on: the turn `t_ns` falls in, and how
+  // far into it.
+  int64_t TurnOf(int64_t t_ns) const {
+    return (t_ns - turn_origin_ns.load(std::memory_order_relaxed)) /
+           turn_ns.load(std::memory_order_relaxed);
+  }
+  int64_t IntoTurn(int64_t t_ns) const {
+    return (t_ns - turn_origin_ns.load(std::memory_order_relaxed)) %
+           turn_ns.load(std::memory_order_relaxed);
+  }
   bool OwnTurn(int64_t t_ns) const {
-    const int64_t turn = turn_ns.load(std::memory_order_relaxed);
-    if (turn == 0) return true;
-    const int64_t since = t_ns - turn_origin_ns.load(std::memory_order_relaxed);
-    return since >= 0 && (since / turn) % legs == leg;
+    if (turn_ns.load(std::memory_order_relaxed) == 0) return true;
+    return t_ns >= turn_origin_ns.load(std::memory_order_relaxed) && TurnOf(t_ns) % legs == leg;
   }
   bool InWindow(int64_t sched_ns) const {
     return sched_ns >= measure_start_ns.load(std::memory_order_relaxed) &&
            sched_ns < measure_end_ns.load(std::memory_order_relaxed);
   }
+  // In the window and, interleaved, in one of this server's turns after its
+  // settling start.
   bool Measured(int64_t sched_ns) const {
     if (!InWindow(sched_ns)) return false;
-    if (cycle_ns == 0) return true;
-    const int64_t offset = (sched_ns - measure_start_ns.load(std::memory_order_relaxed)) % cycle_ns;
-    return offset >= turn_from_ns && offset < turn_to_ns;
+    if (turn_ns.load(std::memory_order_relaxed) == 0) return true;
+    return OwnTurn(sched_ns) && IntoTurn(sched_ns) >= settle_ns.load(std::memory_order_relaxed);
   }
   // The slice a measured instant falls in.
   size_t SliceIndex(int64_t t_ns) const ABSL_SHARED_LOCKS_REQUIRED(mu) {
@@ -268,8 +274,8 @@ class SessionStream {
     PumpLocked();
   }
 
-  // Closed loop: fills the window (what a paused turn left in flight
-  // counts).
+  // Closed loop: fills the window (what is still in flight from this
+  // server's last turn counts).
   void Prime() {
     if (run_->stop_sending.load(std::memory_order_relaxed)) return;
     const int64_t now = NowNs();
@@ -808,13 +814,8 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
                   : 0;
   const int64_t span_ns =
       interleaved ? turns * cycle_ns : static_cast<int64_t>(std::ceil(o.duration_s * 1e9));
-  for (size_t l = 0; l < legs.size(); ++l) {
-    RunState& run = legs[l]->run;
-    if (interleaved) {
-      run.cycle_ns = cycle_ns;
-      run.turn_from_ns = static_cast<int64_t>(l) * slice_ns + settle_ns;
-      run.turn_to_ns = static_cast<int64_t>(l + 1) * slice_ns;
-    }
+  for (auto& leg : legs) {
+    RunState& run = leg->run;
     constexpr int64_t kMaxSlices = 600;
     run.slice_ns = std::max<int64_t>(1'000'000'000, (span_ns + kMaxSlices - 1) / kMaxSlices);
     absl::MutexLock lock(&run.mu);
@@ -886,13 +887,14 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       run.leg = static_cast<int>(l);
       run.legs = static_cast<int>(legs.size());
       run.turn_origin_ns.store(t0);
+      run.settle_ns.store(settle_ns);
       run.turn_ns.store(slice_ns);
     }
   }
   // Whose turn it is at `t` (from t0 on): turns of slice_ns, legs in order.
   auto leg_at = [&](int64_t t) -> size_t {
     if (!interleaved || t < t0) return 0;
-    return static_cast<size_t>(((t - t0) / slice_ns) % std::ssize(legs));
+    return static_cast<size_t>(legs[0]->run.TurnOf(t) % std::ssize(legs));
   };
   MachineSample machine_start, machine_end;
   const std::vector<int> kdamonds = FindKdamondThreads();
@@ -983,7 +985,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       }
       window_tick(NowNs());
       int64_t wake = std::min(window_end(), NowNs() + 5'000'000);
-      if (interleaved) wake = std::min(wake, t0 + ((now - t0) / slice_ns + 1) * slice_ns);
+      if (interleaved) wake = std::min(wake, t0 + (legs[0]->run.TurnOf(now) + 1) * slice_ns);
       SleepUntilNs(wake);
     }
   }
@@ -1111,6 +1113,8 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       }
     }
     std::sort(report.calibration_times_s.begin(), report.calibration_times_s.end());
+    int64_t own_late_count = 0, own_late_total_ns = 0, own_late_max_ns = 0;
+    int64_t answered_all_turns = 0;
     {
       absl::MutexLock lock(&run.mu);
       report.errors = run.errors;
@@ -1151,9 +1155,13 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
         out.over_window_p99 = slice.rtt_scheduled.CountAbove(window_p99);
         if (host_probe) out.host_late_max_ms = 0;
       }
-      // The probe's late wake-ups, into the slices their deadlines fall in.
+      // The probe's late wake-ups, into the slices their deadlines fall in;
+      // interleaved, those of this server's turns are its own figures.
       for (const LateWakeup& w : probed.late) {
         if (!run.Measured(w.deadline_ns)) continue;
+        ++own_late_count;
+        own_late_total_ns += w.late_ns;
+        own_late_max_ns = std::max(own_late_max_ns, w.late_ns);
         const int k = interval_of[run.SliceIndex(w.deadline_ns)];
         if (k < 0) continue;
         double& worst = report.intervals[static_cast<size_t>(k)].host_late_max_ms;
@@ -1161,6 +1169,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       }
       const bool any_calibration = report.sessions_calibrating > 0;
       report.server_mode = run.max_lift_time_us == 0 && !any_calibration ? "echo" : "service";
+      answered_all_turns = run.window_ok_all_turns;
     }
     report.measured_window_s = own_s;
     report.warmup_used_s = measured ? 1e-9 * static_cast<double>(measure_start - t0) : 0;
@@ -1196,16 +1205,9 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       h.max_late_ms = 1e-6 * static_cast<double>(probed.max_late_ns);
       if (interleaved) {
         // The pauses that fell in this server's measured turns.
-        h.late_count = 0;
-        int64_t total_ns = 0, max_ns = 0;
-        for (const LateWakeup& w : probed.late) {
-          if (!run.Measured(w.deadline_ns)) continue;
-          ++h.late_count;
-          total_ns += w.late_ns;
-          max_ns = std::max(max_ns, w.late_ns);
-        }
-        h.late_total_ms = 1e-6 * static_cast<double>(total_ns);
-        h.max_late_ms = 1e-6 * static_cast<double>(max_ns);
+        h.late_count = own_late_count;
+        h.late_total_ms = 1e-6 * static_cast<double>(own_late_total_ns);
+        h.max_late_ms = 1e-6 * static_cast<double>(own_late_max_ns);
       }
       h.work_us_p50 = 1e-3 * static_cast<double>(probed.work.Quantile(0.5));
       h.work_us_p99 = 1e-3 * static_cast<double>(probed.work.Quantile(0.99));
@@ -1217,11 +1219,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       // Interleaved: over its turns, settling starts included (idle in the
       // other's, it spends next to nothing there).
       const double turns_s = interleaved ? turns * il.slice_s : own_s;
-      int64_t answered = report.window_answered_ok;
-      if (interleaved) {
-        absl::MutexLock lock(&run.mu);
-        answered = run.window_ok_all_turns;
-      }
+      const int64_t answered = interleaved ? answered_all_turns : report.window_answered_ok;
       u.cpu_cores = turns_s > 0 ? u.cpu_s / turns_s : 0;
       u.cpu_s_per_frame = answered > 0 ? u.cpu_s / static_cast<double>(answered) : 0;
       u.rss_mb_start = leg.server_start.rss_mb;
