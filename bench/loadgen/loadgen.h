@@ -282,9 +282,10 @@ absl::StatusOr<LoadReport> RunLoad(const LoadgenOptions& options);
 // (options.warmup_s, warmup_until_calibrated for whichever server
 // calibrates) alternates too, and the window starts with the other
 // server's turn. Reports: [0] for options.target, [1] for other.target. In
-// both, the machine's, the generator's and the host probe's figures cover
-// the whole span (both servers' turns), and measured_window_s is the
-// server's own measured time. Errors: as RunLoad(); InvalidArgument also for
+// both, the machine's and the generator's figures cover the whole span
+// (both servers' turns), the host probe's late wake-ups only the server's
+// own turns (HostProbeSummary), and measured_window_s is the server's own
+// measured time. Errors: as RunLoad(); InvalidArgument also for
 // a bad InterleaveOptions (naming the option), the same target twice, or
 // options.ramp_s > 0.
 absl::StatusOr<std::vector<LoadReport>> RunInterleaved(const LoadgenOptions& options,

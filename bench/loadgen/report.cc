@@ -185,8 +185,9 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   if (const InterleaveSummary& il = r.interleave; il.on) {
     absl::StrAppendFormat(&s,
                           "  interleaved with [%s] %s: %d turns of %g s each, %s, the first %g s "
-                          "of every turn not measured; span %.1f s (the machine's, the "
-                          "generator's and the probe's figures below are the span's)\n",
+                          "of every turn not measured; span %.1f s (the machine's and the "
+                          "generator's figures below are the span's, the probe's late wake-ups "
+                          "this server's turns')\n",
                           il.with_label, il.with_target, il.turns, il.slice_s,
                           il.position == 0 ? "this server's first" : "the other's first",
                           il.settle_s, il.span_s);
@@ -304,7 +305,7 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
   const bool shared_span = r.interleave.on && baseline.interleave.on &&
                            r.interleave.with_target == baseline.options.target &&
                            baseline.interleave.with_target == r.options.target;
-  if (r.interleave.on != baseline.interleave.on || (r.interleave.on && !shared_span)) {
+  if ((r.interleave.on || baseline.interleave.on) && !shared_span) {
     out.push_back(absl::StrFormat(
         "the two windows were not interleaved with each other (%s: %s, %s: %s)", this_label,
         r.interleave.on ? "interleaved with " + r.interleave.with_target : "on its own",
