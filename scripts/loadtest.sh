@@ -266,7 +266,9 @@ for c in b.get("cautions", []):
     print(f"{'':6s} caution: {c}")
 EOF
   else
-    grep -h "vs echo" "$out/$name-service.txt" || true
+    summary=$out/$name.txt  # interleaved; a sequential pair's service run prints it
+    ((interleave)) || summary=$out/$name-service.txt
+    grep -h "vs echo" "$summary" || true
   fi
 done
 
