@@ -897,6 +897,13 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
     return static_cast<size_t>(legs[0]->run.TurnOf(t) % std::ssize(legs));
   };
   MachineSample machine_start, machine_end;
+  // Every process's CPU at the window's start, read on a thread of its own:
+  // reading a hundred /proc files would hold the sends up for a millisecond.
+  ProcessesSample processes_start, processes_end;
+  std::thread processes_start_reader;
+  auto join_processes_start = absl::MakeCleanup([&processes_start_reader] {
+    if (processes_start_reader.joinable()) processes_start_reader.join();
+  });
   const std::vector<int> kdamonds = FindKdamondThreads();
   double kdamond_start_s = 0, kdamond_end_s = 0;
   auto kdamond_cpu_s = [&kdamonds] {
@@ -938,6 +945,8 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       if (leg->options.server_pid > 0) leg->server_start = SampleProcess(leg->options.server_pid);
     }
     machine_start = SampleMachine();
+    processes_start_reader =
+        std::thread([&processes_start] { processes_start = SampleAllProcesses(); });
     kdamond_start_s = kdamond_cpu_s();
     getrusage(RUSAGE_SELF, &self_start);
     if (host_probe) host_probe->CountFrom(planned_start_ns);
@@ -996,6 +1005,10 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
     if (leg->options.server_pid > 0) leg->server_end = SampleProcess(leg->options.server_pid);
   }
   machine_end = SampleMachine();
+  if (processes_start_reader.joinable()) {
+    processes_start_reader.join();
+    processes_end = SampleAllProcesses();
+  }
   kdamond_end_s = kdamond_cpu_s();
   getrusage(RUSAGE_SELF, &self_end);
   const double loadavg_end = LoadAverage1();
@@ -1054,6 +1067,16 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
     if (leg->server_start.ok && leg->server_end.ok) {
       servers_cpu_s += leg->server_end.cpu_s - leg->server_start.cpu_s;
     }
+  }
+  // The span's, shared by every leg's report.
+  double others_own_cores = -1;
+  {
+    std::vector<int> excluded = {static_cast<int>(getpid())};
+    for (auto& leg : legs) {
+      if (leg->options.server_pid > 0) excluded.push_back(leg->options.server_pid);
+    }
+    const double others_s = OtherProcessesCpuS(processes_start, processes_end, excluded);
+    if (others_s >= 0 && span_s > 0) others_own_cores = others_s / span_s;
   }
   for (size_t l = 0; l < legs.size(); ++l) {
     Leg& leg = *legs[l];
@@ -1193,6 +1216,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       m.other_cores = m.busy_cores - report.loadgen_cpu_cores - servers_cpu_s / span_s;
       if (!kdamonds.empty()) m.kdamond_cpu_s = kdamond_end_s - kdamond_start_s;
     }
+    report.machine.others_own_cores = others_own_cores;
     if (host_probe) {
       HostProbeSummary& h = report.host_probe;
       h.ran = true;

@@ -149,6 +149,11 @@ struct MachineUsage {
   double cpus = 0;         // CPUs /proc/stat lists
   double busy_cores = 0;   // cpus minus idle and iowait time / window (MachineSample)
   double other_cores = 0;  // busy_cores minus the server's (if sampled) and the generator's
+  // The other processes' CPU from their own accounts (OtherProcessesCpuS:
+  // everything but the generator and the servers sampled), -1 if unread.
+  // other_cores, from idle time, read up to 0.4 cores below it in open-loop
+  // windows on this project's machine (docs/performance.md, session 24).
+  double others_own_cores = -1;
   double steal_cores = 0;  // time the hypervisor ran something else
   // The kernel's DAMON threads (kdamond.N), -1 if none runs. Their periodic
   // bursts of CPU reach open-loop tails on small machines (docs/performance.md).

@@ -119,6 +119,71 @@ MachineCores CoresBetween(const MachineSample& start, const MachineSample& end) 
   return c;
 }
 
+ProcessesSample SampleAllProcesses() {
+  ProcessesSample out;
+  DIR* proc = opendir("/proc");
+  if (proc == nullptr) return out;
+  const double tick_s = TickSeconds();
+  std::string line;
+  while (const dirent* e = readdir(proc)) {
+    char* end = nullptr;
+    const long pid = std::strtol(e->d_name, &end, 10);
+    if (end == e->d_name || *end != '\0') continue;
+    std::ifstream stat(std::string("/proc/") + e->d_name + "/stat");
+    if (!std::getline(stat, line)) continue;  // gone meanwhile
+    // After the command name's ')': field 3 on; utime, stime, cutime and
+    // cstime are fields 14-17.
+    const size_t close = line.rfind(')');
+    if (close == std::string::npos || close + 2 > line.size()) continue;
+    std::istringstream rest(line.substr(close + 2));
+    std::string field;
+    long long ticks = 0;
+    int read = 0;
+    for (int i = 3; i <= 17 && rest >> field; ++i) {
+      if (i >= 14) {
+        ticks += std::strtoll(field.c_str(), nullptr, 10);
+        ++read;
+      }
+    }
+    if (read != 4) continue;
+    out.processes.push_back({static_cast<int>(pid), static_cast<double>(ticks) * tick_s});
+  }
+  closedir(proc);
+  std::sort(out.processes.begin(), out.processes.end(),
+            [](const auto& a, const auto& b) { return a.pid < b.pid; });
+  out.ok = !out.processes.empty();
+  return out;
+}
+
+double OtherProcessesCpuS(const ProcessesSample& start, const ProcessesSample& end,
+                          const std::vector<int>& excluded) {
+  if (!start.ok || !end.ok) return -1;
+  auto counted = [&excluded](int pid) {
+    return std::find(excluded.begin(), excluded.end(), pid) == excluded.end();
+  };
+  // Both lists are sorted by pid: walk them together.
+  double sum = 0;
+  size_t i = 0, j = 0;
+  const auto& a = start.processes;
+  const auto& b = end.processes;
+  while (i < a.size() || j < b.size()) {
+    if (j == b.size() || (i < a.size() && a[i].pid < b[j].pid)) {
+      if (counted(a[i].pid)) sum -= a[i].cpu_s;  // gone: its time is now its reaper's
+      ++i;
+    } else if (i == a.size() || b[j].pid < a[i].pid) {
+      if (counted(b[j].pid)) sum += b[j].cpu_s;  // new
+      ++j;
+    } else {
+      // The same process, or a reused pid (one gone, one new): either way
+      // the end's time less the start's.
+      if (counted(a[i].pid)) sum += b[j].cpu_s - a[i].cpu_s;
+      ++i;
+      ++j;
+    }
+  }
+  return std::max(0.0, sum);
+}
+
 std::vector<int> FindKdamondThreads() {
   std::vector<int> pids;
   DIR* proc = opendir("/proc");

@@ -48,6 +48,33 @@ struct MachineCores {
 };
 MachineCores CoresBetween(const MachineSample& start, const MachineSample& end);
 
+// Every process's CPU time, its own and its reaped children's (utime +
+// stime + cutime + cstime of /proc/PID/stat), to measure what other processes
+// ran from their own accounts rather than from /proc/stat's idle time, which
+// counts much of the busy time of rapidly sleeping and waking tasks as idle
+// on some kernels (docs/performance.md, sessions 23-24). Reads every
+// /proc/PID/stat: about a millisecond with a hundred processes.
+struct ProcessesSample {
+  struct Entry {
+    int pid = 0;
+    double cpu_s = 0;  // own and reaped children's CPU, seconds
+  };
+  bool ok = false;
+  std::vector<Entry> processes;  // sorted by pid
+};
+ProcessesSample SampleAllProcesses();
+
+// The CPU seconds that processes other than `excluded` used between two
+// samples. A process in both counts its difference; one started since, all
+// of its time; one gone by `end` counts through whoever reaped it (its time
+// moves into the reaper's children's time), so its time at `start` is taken
+// off. (A reused pid is one process gone and one new: the same difference.)
+// (Unreaped, a process is still listed, with its times.) Lost: the time of
+// a process reaped by an excluded one (the servers and the generator start
+// none) or by a parent ignoring SIGCHLD. -1 unless both samples are ok.
+double OtherProcessesCpuS(const ProcessesSample& start, const ProcessesSample& end,
+                          const std::vector<int>& excluded);
+
 // The pids of the kernel's DAMON threads (comm "kdamond.N"), found once by
 // scanning /proc; empty if DAMON does not run. Their CPU comes from
 // SampleProcess.

@@ -256,12 +256,18 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
   s += "\n";
   if (r.machine.sampled) {
     const MachineUsage& m = r.machine;
+    const char* others = r.server.sampled ? "the server nor the loadgen" : "the loadgen";
     absl::StrAppendFormat(&s,
-                          "  machine: %.2f of %.0f cores busy, %.3f of them neither %s; "
-                          "steal %.3f",
-                          m.busy_cores, m.cpus, m.other_cores,
-                          r.server.sampled ? "the server nor the loadgen" : "the loadgen",
-                          m.steal_cores);
+                          "  machine: %.2f of %.0f cores busy by /proc/stat's idle time, %.3f of "
+                          "them neither %s",
+                          m.busy_cores, m.cpus, m.other_cores, others);
+    if (m.others_own_cores >= 0) {
+      // Under rapid sleep/wake the idle time counts busy time as idle here
+      // (docs/performance.md, session 24): the processes' own accounts too.
+      absl::StrAppendFormat(&s, "; by the processes' own CPU times, %.3f cores neither %s",
+                            m.others_own_cores, others);
+    }
+    absl::StrAppendFormat(&s, "; steal %.3f", m.steal_cores);
     if (m.kdamond_cpu_s >= 0) {
       absl::StrAppendFormat(&s,
                             "; kernel DAMON (kdamond) %.2f s CPU: its bursts reach open-loop "
@@ -322,11 +328,15 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                     x->host_probe.max_late_ms));
     }
     if (shared_span && x == &baseline) continue;
-    if (x->machine.sampled && x->machine.other_cores >= kOtherCores) {
-      out.push_back(
-          absl::StrFormat("%s had %.2f cores of other processes",
-                          shared_span ? "the interleaved span" : "the " + label + " window",
-                          x->machine.other_cores));
+    // The larger of the two measures: idle time can read busy time as idle
+    // (MachineUsage::others_own_cores), the processes' own times miss what
+    // was reaped unaccounted (OtherProcessesCpuS).
+    const double other_cores =
+        std::max(x->machine.sampled ? x->machine.other_cores : 0.0, x->machine.others_own_cores);
+    if (other_cores >= kOtherCores) {
+      out.push_back(absl::StrFormat(
+          "%s had %.2f cores of other processes",
+          shared_span ? "the interleaved span" : "the " + label + " window", other_cores));
     }
   }
   if (!r.loadgen_cpus.empty() && !baseline.loadgen_cpus.empty() &&
@@ -466,10 +476,13 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
   j["loadgen_cpu_cores"] = r.loadgen_cpu_cores;
   j["loadgen_cpus"] = r.loadgen_cpus;
   j["machine_cpus"] = r.machine_cpus;
-  j["machine"] = {
-      {"sampled", r.machine.sampled},         {"cpus", r.machine.cpus},
-      {"busy_cores", r.machine.busy_cores},   {"other_cores", r.machine.other_cores},
-      {"steal_cores", r.machine.steal_cores}, {"kdamond_cpu_s", r.machine.kdamond_cpu_s}};
+  j["machine"] = {{"sampled", r.machine.sampled},
+                  {"cpus", r.machine.cpus},
+                  {"busy_cores", r.machine.busy_cores},
+                  {"other_cores", r.machine.other_cores},
+                  {"others_own_cores", r.machine.others_own_cores},
+                  {"steal_cores", r.machine.steal_cores},
+                  {"kdamond_cpu_s", r.machine.kdamond_cpu_s}};
   j["host_probe"] = {{"ran", r.host_probe.ran},
                      {"not_run_reason", r.host_probe.not_run_reason},
                      {"period_ms", r.host_probe.period_ms},
@@ -542,6 +555,7 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
     if (const auto m = j.find("machine"); m != j.end() && m->is_object()) {
       r.machine.sampled = m->value("sampled", false);
       r.machine.other_cores = m->value("other_cores", 0.0);
+      r.machine.others_own_cores = m->value("others_own_cores", -1.0);
     }
     r.loadgen_cpus = j.value("loadgen_cpus", std::vector<int>());
     r.machine_cpus = j.value("machine_cpus", std::vector<int>());

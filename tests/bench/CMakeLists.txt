@@ -6,6 +6,7 @@ handlift_add_test(ceres_lifter_test SOURCES ceres_lifter_test.cc LIBS handlift_c
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH)
   handlift_add_test(host_probe_test SOURCES host_probe_test.cc LIBS handlift_loadgen_lib)
   handlift_add_test(affinity_test SOURCES affinity_test.cc LIBS handlift_loadgen_lib)
+  handlift_add_test(proc_stats_test SOURCES proc_stats_test.cc LIBS handlift_loadgen_lib)
 endif()
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH AND TARGET handlift-server)
   handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib)

@@ -159,6 +159,11 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   EXPECT_NEAR(r->machine.other_cores,
               r->machine.busy_cores - r->server.cpu_cores - r->loadgen_cpu_cores, 1e-9);
   EXPECT_GE(r->machine.steal_cores, 0);
+  // Read from every process's own account: at least none, at most every CPU
+  // less the server's and the generator's.
+  EXPECT_GE(r->machine.others_own_cores, 0);
+  EXPECT_LE(r->machine.others_own_cores + r->server.cpu_cores + r->loadgen_cpu_cores,
+            r->machine.cpus + 0.05);
   EXPECT_TRUE(r->machine.kdamond_cpu_s == -1 || r->machine.kdamond_cpu_s >= 0);
   EXPECT_GT(r->server.rss_mb_end, 1);
   // smaps_rollup is there on every kernel since 4.14.
@@ -673,6 +678,15 @@ TEST(ComparabilityTest, InterleavedReportsShareTheSpanAndMustBeInterleavedWithEa
   std::vector<std::string> c = ComparabilityCautions(service, echo);
   ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
   EXPECT_EQ(c[0], "the interleaved span had 0.18 cores of other processes");
+  // Idle time read below the processes' own accounts (as in open-loop
+  // windows here): the caution takes the larger.
+  service.machine.other_cores = echo.machine.other_cores = -0.2;
+  service.machine.others_own_cores = echo.machine.others_own_cores = 0.15;
+  c = ComparabilityCautions(service, echo);
+  ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
+  EXPECT_EQ(c[0], "the interleaved span had 0.15 cores of other processes");
+  service.machine.others_own_cores = echo.machine.others_own_cores = 0.03;
+  EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
   service.machine.other_cores = echo.machine.other_cores = 0.02;
   service.host_probe.max_late_ms = 25;
   c = ComparabilityCautions(service, echo);
