@@ -152,7 +152,9 @@ struct MachineUsage {
   // The other processes' CPU from their own accounts (OtherProcessesCpuS:
   // everything but the generator and the servers sampled), -1 if unread.
   // other_cores, from idle time, read up to 0.4 cores below it in open-loop
-  // windows on this project's machine (docs/performance.md, session 24).
+  // windows on this project's machine and 0.1 above it in closed-loop ones
+  // (docs/performance.md, session 24); the "other processes" caution goes by
+  // this one where it was read.
   double others_own_cores = -1;
   double steal_cores = 0;  // time the hypervisor ran something else
   // The kernel's DAMON threads (kdamond.N), -1 if none runs. Their periodic

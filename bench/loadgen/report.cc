@@ -328,11 +328,13 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                     x->host_probe.max_late_ms));
     }
     if (shared_span && x == &baseline) continue;
-    // The larger of the two measures: idle time can read busy time as idle
-    // (MachineUsage::others_own_cores), the processes' own times miss what
-    // was reaped unaccounted (OtherProcessesCpuS).
-    const double other_cores =
-        std::max(x->machine.sampled ? x->machine.other_cores : 0.0, x->machine.others_own_cores);
+    // From the processes' own accounts where they were read: the idle-time
+    // figure strays both ways here, -0.4 cores in open-loop windows and
+    // +0.1 in closed-loop ones against 0.01 from the processes
+    // (MachineUsage::others_own_cores).
+    const double other_cores = x->machine.others_own_cores >= 0 ? x->machine.others_own_cores
+                               : x->machine.sampled             ? x->machine.other_cores
+                                                                : 0.0;
     if (other_cores >= kOtherCores) {
       out.push_back(absl::StrFormat(
           "%s had %.2f cores of other processes",

@@ -678,14 +678,16 @@ TEST(ComparabilityTest, InterleavedReportsShareTheSpanAndMustBeInterleavedWithEa
   std::vector<std::string> c = ComparabilityCautions(service, echo);
   ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
   EXPECT_EQ(c[0], "the interleaved span had 0.18 cores of other processes");
-  // Idle time read below the processes' own accounts (as in open-loop
-  // windows here): the caution takes the larger.
+  // Where the processes' own accounts were read, the caution goes by them:
+  // idle time read below them in open-loop windows here (session 23) and
+  // above them in closed-loop ones (session 24, run M).
   service.machine.other_cores = echo.machine.other_cores = -0.2;
   service.machine.others_own_cores = echo.machine.others_own_cores = 0.15;
   c = ComparabilityCautions(service, echo);
   ASSERT_EQ(c.size(), 1u) << absl::StrJoin(c, "; ");
   EXPECT_EQ(c[0], "the interleaved span had 0.15 cores of other processes");
-  service.machine.others_own_cores = echo.machine.others_own_cores = 0.03;
+  service.machine.other_cores = echo.machine.other_cores = 0.109;
+  service.machine.others_own_cores = echo.machine.others_own_cores = 0.013;
   EXPECT_TRUE(ComparabilityCautions(service, echo).empty());
   service.machine.other_cores = echo.machine.other_cores = 0.02;
   service.host_probe.max_late_ms = 25;
