@@ -4,11 +4,11 @@
 // were still running.
 #include "loadgen/proc_stats.h"
 
-#include <signal.h>
 #include <sys/wait.h>
-#include <time.h>
 #include <unistd.h>
 
+#include <csignal>
+#include <ctime>
 #include <vector>
 
 #include "gtest/gtest.h"
