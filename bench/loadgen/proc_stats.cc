@@ -32,28 +32,54 @@ double TickSeconds() {
   return 1.0 / static_cast<double>(ticks > 0 ? ticks : 100);
 }
 
+// Fields 14-17 of /proc/PID/stat, in ticks: utime, stime, cutime, cstime.
+struct StatTimes {
+  long long utime = 0, stime = 0, cutime = 0, cstime = 0;
+};
+bool ReadStatTimes(const std::string& pid_dir, StatTimes* out) {
+  std::ifstream stat(pid_dir + "/stat");
+  std::string line;
+  if (!std::getline(stat, line)) return false;
+  // The command name (field 2) is in parentheses and may hold spaces: parse
+  // after the last ')'.
+  const size_t close = line.rfind(')');
+  if (close == std::string::npos || close + 2 > line.size()) return false;
+  std::istringstream rest(line.substr(close + 2));
+  std::string field;
+  long long* const wanted[4] = {&out->utime, &out->stime, &out->cutime, &out->cstime};
+  int read = 0;
+  for (int i = 3; i <= 17 && rest >> field; ++i) {
+    if (i >= 14) *wanted[read++] = std::strtoll(field.c_str(), nullptr, 10);
+  }
+  return read == 4;
+}
+
+// Calls f(pid, "/proc/PID") for every process listed in /proc; false if
+// /proc cannot be read.
+template <typename F>
+bool ForEachProcess(F f) {
+  DIR* proc = opendir("/proc");
+  if (proc == nullptr) return false;
+  while (const dirent* e = readdir(proc)) {
+    char* end = nullptr;
+    const long pid = std::strtol(e->d_name, &end, 10);
+    if (end == e->d_name || *end != '\0') continue;
+    f(static_cast<int>(pid), std::string("/proc/") + e->d_name);
+  }
+  closedir(proc);
+  return true;
+}
+
 }  // namespace
 
 ProcSample SampleProcess(int pid) {
   ProcSample s;
   const std::string dir = "/proc/" + std::to_string(pid);
-  std::ifstream stat(dir + "/stat");
-  std::string line;
-  if (!std::getline(stat, line)) return s;
-  // The command name (field 2) is in parentheses and may hold spaces: parse
-  // after the last ')'. Fields 14 and 15 are utime and stime, in ticks.
-  const size_t close = line.rfind(')');
-  if (close == std::string::npos) return s;
-  std::istringstream rest(line.substr(close + 2));
-  std::string field;
-  long long utime = -1, stime = -1;
-  for (int i = 3; i <= 15 && rest >> field; ++i) {
-    if (i == 14) utime = std::strtoll(field.c_str(), nullptr, 10);
-    if (i == 15) stime = std::strtoll(field.c_str(), nullptr, 10);
-  }
-  if (utime < 0 || stime < 0) return s;
-  s.cpu_s = static_cast<double>(utime + stime) * TickSeconds();
+  StatTimes t;
+  if (!ReadStatTimes(dir, &t)) return s;
+  s.cpu_s = static_cast<double>(t.utime + t.stime) * TickSeconds();
   std::ifstream status(dir + "/status");
+  std::string line;
   while (std::getline(status, line)) {
     if (!MibOfKbLine(line, "VmRSS:", &s.rss_mb)) MibOfKbLine(line, "VmHWM:", &s.hwm_mb);
   }
@@ -121,37 +147,16 @@ MachineCores CoresBetween(const MachineSample& start, const MachineSample& end) 
 
 ProcessesSample SampleAllProcesses() {
   ProcessesSample out;
-  DIR* proc = opendir("/proc");
-  if (proc == nullptr) return out;
   const double tick_s = TickSeconds();
-  std::string line;
-  while (const dirent* e = readdir(proc)) {
-    char* end = nullptr;
-    const long pid = std::strtol(e->d_name, &end, 10);
-    if (end == e->d_name || *end != '\0') continue;
-    std::ifstream stat(std::string("/proc/") + e->d_name + "/stat");
-    if (!std::getline(stat, line)) continue;  // gone meanwhile
-    // After the command name's ')': field 3 on; utime, stime, cutime and
-    // cstime are fields 14-17.
-    const size_t close = line.rfind(')');
-    if (close == std::string::npos || close + 2 > line.size()) continue;
-    std::istringstream rest(line.substr(close + 2));
-    std::string field;
-    long long ticks = 0;
-    int read = 0;
-    for (int i = 3; i <= 17 && rest >> field; ++i) {
-      if (i >= 14) {
-        ticks += std::strtoll(field.c_str(), nullptr, 10);
-        ++read;
-      }
-    }
-    if (read != 4) continue;
-    out.processes.push_back({static_cast<int>(pid), static_cast<double>(ticks) * tick_s});
-  }
-  closedir(proc);
+  const bool listed = ForEachProcess([&out, tick_s](int pid, const std::string& dir) {
+    StatTimes t;
+    if (!ReadStatTimes(dir, &t)) return;  // gone meanwhile
+    out.processes.push_back(
+        {pid, static_cast<double>(t.utime + t.stime + t.cutime + t.cstime) * tick_s});
+  });
   std::sort(out.processes.begin(), out.processes.end(),
             [](const auto& a, const auto& b) { return a.pid < b.pid; });
-  out.ok = !out.processes.empty();
+  out.ok = listed && !out.processes.empty();
   return out;
 }
 
@@ -186,19 +191,11 @@ double OtherProcessesCpuS(const ProcessesSample& start, const ProcessesSample& e
 
 std::vector<int> FindKdamondThreads() {
   std::vector<int> pids;
-  DIR* proc = opendir("/proc");
-  if (proc == nullptr) return pids;
-  while (const dirent* e = readdir(proc)) {
-    char* end = nullptr;
-    const long pid = std::strtol(e->d_name, &end, 10);
-    if (end == e->d_name || *end != '\0') continue;
-    std::ifstream comm(std::string("/proc/") + e->d_name + "/comm");
+  ForEachProcess([&pids](int pid, const std::string& dir) {
+    std::ifstream comm(dir + "/comm");
     std::string name;
-    if (std::getline(comm, name) && name.rfind("kdamond", 0) == 0) {
-      pids.push_back(static_cast<int>(pid));
-    }
-  }
-  closedir(proc);
+    if (std::getline(comm, name) && name.rfind("kdamond", 0) == 0) pids.push_back(pid);
+  });
   return pids;
 }
 

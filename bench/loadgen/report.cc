@@ -262,7 +262,7 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
                           "them neither %s",
                           m.busy_cores, m.cpus, m.other_cores, others);
     if (m.others_own_cores >= 0) {
-      // Under rapid sleep/wake the idle time counts busy time as idle here
+      // The idle time strays both ways on this project's machine
       // (docs/performance.md, session 24): the processes' own accounts too.
       absl::StrAppendFormat(&s, "; by the processes' own CPU times, %.3f cores neither %s",
                             m.others_own_cores, others);
