@@ -49,56 +49,61 @@ double CpuSeconds(clockid_t clock) {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// Forks a child that spins `cpu_s` of its own CPU, writes a byte to `done`,
-// then, if `linger`, waits to be killed, else exits.
-pid_t Spinner(double cpu_s, int done, bool linger) {
-  const pid_t pid = fork();
-  if (pid != 0) return pid;
-  while (CpuSeconds(CLOCK_PROCESS_CPUTIME_ID) < cpu_s) {
+// Samples every process, then forks a child that spins kSpinS of its own
+// CPU and returns once it has (spun), with the sample and the child. If
+// `linger`, the child then waits to be killed, else it exits.
+constexpr double kSpinS = 0.3;
+struct Spun {
+  ProcessesSample start;
+  pid_t child = -1;
+  bool spun = false;
+};
+Spun SampleThenSpin(bool linger) {
+  Spun s;
+  int done[2];
+  if (pipe(done) != 0) return s;
+  s.start = SampleAllProcesses();
+  s.child = fork();
+  if (s.child == 0) {
+    while (CpuSeconds(CLOCK_PROCESS_CPUTIME_ID) < kSpinS) {
+    }
+    const char byte = 1;
+    if (write(done[1], &byte, 1) != 1) _exit(2);
+    if (linger) pause();
+    _exit(0);
   }
-  const char byte = 1;
-  if (write(done, &byte, 1) != 1) _exit(2);
-  if (linger) pause();
-  _exit(0);
+  char byte = 0;
+  s.spun = s.child > 0 && read(done[0], &byte, 1) == 1;
+  close(done[0]);
+  close(done[1]);
+  return s;
 }
 
 TEST(OtherProcessesCpuTest, FindsAChildReapedBetweenTheSamples) {
-  int done[2];
-  ASSERT_EQ(pipe(done), 0);
-  const ProcessesSample start = SampleAllProcesses();
-  ASSERT_TRUE(start.ok);
-  const pid_t child = Spinner(0.3, done[1], /*linger=*/false);
-  ASSERT_GT(child, 0);
-  char byte = 0;
-  ASSERT_EQ(read(done[0], &byte, 1), 1);
+  const Spun s = SampleThenSpin(/*linger=*/false);
+  ASSERT_TRUE(s.start.ok);
+  ASSERT_GT(s.child, 0);
   int status = 0;
-  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_EQ(waitpid(s.child, &status, 0), s.child);
+  ASSERT_TRUE(s.spun);
   ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
   const ProcessesSample end = SampleAllProcesses();
   // The child is gone; its time is this process's children's time.
   // (Other processes on the machine only add to the sum.)
-  EXPECT_GE(OtherProcessesCpuS(start, end, {}), 0.29);
-  close(done[0]);
-  close(done[1]);
+  EXPECT_GE(OtherProcessesCpuS(s.start, end, {}), kSpinS - 0.01);
 }
 
 TEST(OtherProcessesCpuTest, FindsAProcessStartedSinceTheFirstSample) {
-  int done[2];
-  ASSERT_EQ(pipe(done), 0);
-  const ProcessesSample start = SampleAllProcesses();
-  ASSERT_TRUE(start.ok);
-  const pid_t child = Spinner(0.3, done[1], /*linger=*/true);
-  ASSERT_GT(child, 0);
-  char byte = 0;
-  ASSERT_EQ(read(done[0], &byte, 1), 1);
+  const Spun s = SampleThenSpin(/*linger=*/true);
+  ASSERT_TRUE(s.start.ok);
+  ASSERT_GT(s.child, 0);
   const ProcessesSample end = SampleAllProcesses();
-  kill(child, SIGKILL);
-  waitpid(child, nullptr, 0);
+  kill(s.child, SIGKILL);
+  waitpid(s.child, nullptr, 0);
+  ASSERT_TRUE(s.spun);
   // Still running at the end: all of its time is new. This process is
   // excluded, as the generator excludes itself.
-  EXPECT_GE(OtherProcessesCpuS(start, end, {static_cast<int>(getpid())}), 0.29);
-  close(done[0]);
-  close(done[1]);
+  EXPECT_GE(OtherProcessesCpuS(s.start, end, {static_cast<int>(getpid())}), kSpinS - 0.01);
 }
 
 }  // namespace
