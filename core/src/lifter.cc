@@ -142,7 +142,7 @@ class FrameSolver {
  public:
   FrameSolver(const HandProfile& profile, const PalmShape& palm, const HandTables& tables,
               const LiftOptions& options, const Projector& proj, const Observations& obs,
-              const HandPose* previous)
+              const HandPose* previous, const Joints3* previous_joints)
       : profile_(profile),
         palm_(palm),
         tables_(tables),
@@ -150,6 +150,7 @@ class FrameSolver {
         proj_(proj),
         obs_(obs),
         previous_(previous),
+        previous_joints_(previous_joints),
         model_{&obs, &proj, options.use_all_joints},
         prior_w_(options.prior_px * options.prior_px),
         fit_mask_(obs.mask & (options.use_all_joints ? kAllJointsMask : RequiredJointsMask())) {
@@ -994,7 +995,15 @@ class FrameSolver {
     constexpr int kN = kJointParams;
     HandPose pose = sol->pose;
     Joints3 q;  // the joints of `pose`
-    double cost = TotalCost(pose, nullptr, nullptr, &q);
+    double cost;
+    if (from_previous && previous_joints_ != nullptr) {
+      // The previous frame's own joints: its forward kinematics again
+      // would be ~5 % of a tracked lift.
+      q = *previous_joints_;
+      cost = TotalCostWithJoints(pose, q, nullptr, nullptr);
+    } else {
+      cost = TotalCost(pose, nullptr, nullptr, &q);
+    }
     std::array<double, kNumJoints> sqrt_w;
     for (int j = 0; j < kNumJoints; ++j) sqrt_w[j] = std::sqrt(std::max(0.0, obs_.w[j]));
     double mu = 1e-3;
@@ -1268,6 +1277,7 @@ class FrameSolver {
   const Projector& proj_;
   const Observations& obs_;
   const HandPose* previous_;
+  const Joints3* previous_joints_;  // previous_'s, when the caller has them
   const ImageModel model_;
   double prior_w_;  // prior_px times the frame's noise estimate, squared
   Eigen::Vector3d palm_centroid_;
@@ -1324,8 +1334,9 @@ absl::StatusOr<LiftResult> Lifter::Track(const Keypoints2D& keypoints,
 
 absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
                                              const CameraIntrinsics& camera,
-                                             const HandPose* previous,
-                                             double stream_noise_px) const {
+                                             const HandPose* previous, double stream_noise_px,
+                                             const Joints3* previous_joints,
+                                             Joints3* model_joints) const {
   if (auto s = camera.Validate(); !s.ok()) return s;
   for (int j : kRequiredJoints) {
     if (!keypoints.Has(j)) {
@@ -1359,12 +1370,14 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
     obs.w[j] = std::max(1e-3, static_cast<double>(conf));
   }
   const Projector proj{camera.fx, camera.fy, camera.cx, camera.cy};
-  FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, previous);
+  FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, previous,
+                     previous != nullptr ? previous_joints : nullptr);
   HandSolution sol;
   if (stream_noise_px < 0 || !solver.Track(stream_noise_px, &sol)) sol = solver.Solve();
   if (!std::isfinite(sol.cost)) {
     return absl::InternalError("lift: no palm pose could be found for these keypoints");
   }
+  if (model_joints != nullptr) *model_joints = sol.joints;
   LiftResult r;
   r.pose = sol.pose;
   r.joints = sol.joints;
@@ -1404,10 +1417,15 @@ absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
   const LiftOptions& o = lifter_.options();
   const bool track = previous_.has_value() && o.track &&
                      (o.track_search_every == 0 || tracked_in_a_row_ + 1 < o.track_search_every);
-  auto r = track ? lifter_.Track(keypoints, camera, *previous_, searched_noise_px_)
-                 : lifter_.Lift(keypoints, camera, previous_ ? &*previous_ : nullptr);
+  // Tracking's stream noise is a searched frame's noise_px, finite and
+  // >= 0, as Lifter::Track requires of it.
+  Joints3 joints;
+  auto r = lifter_.LiftFrame(keypoints, camera, previous_ ? &*previous_ : nullptr,
+                             track ? searched_noise_px_ : -1,
+                             previous_joints_ ? &*previous_joints_ : nullptr, &joints);
   if (r.ok()) {
     previous_ = r->pose;
+    previous_joints_ = joints;
     if ((r->flags & kTracked) != 0) {
       ++tracked_in_a_row_;
     } else {

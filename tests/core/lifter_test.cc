@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <fstream>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <sstream>
 
@@ -327,6 +328,53 @@ TEST(SequenceLifterTest, TrackedRefinementsStopWhenTheirModelAgreesAndLoseNothin
               error_mm[1] / (kUsers * kFrames * kNumJoints));
   EXPECT_LT(mean_iterations[0], 0.9 * mean_iterations[1]);
   EXPECT_LT(error_mm[0], 1.02 * error_mm[1]);
+}
+
+TEST(SequenceLifterTest, LiftsAStreamBitForBitAsTheLifterAloneAndForgetsOldJointsOnSetLifter) {
+  // SequenceLifter keeps the previous frame's joints so that a tracked
+  // frame need not compute them again. Its results must be those of
+  // Lifter::Track / Lift from the previous pose alone, bit for bit, for
+  // either hand (a left hand's joints are mirrored on the way out), and
+  // after SetLifter() swaps in another profile, under which the old joints
+  // are not the previous pose's any more.
+  for (Handedness hand : {Handedness::kRight, Handedness::kLeft}) {
+    const SynthSequence s = Sequence(31, hand, SynthCamera::kEgocentric, 90);
+    const SynthSequence next = Sequence(32, hand, SynthCamera::kEgocentric, 1);
+    ASSERT_NE(s.profile.bone_length[kIndex][0], next.profile.bone_length[kIndex][0]);
+    SequenceLifter seq(MakeLifter(s.profile));
+    Lifter alone = MakeLifter(s.profile);
+    const int every = alone.options().track_search_every;
+    std::optional<HandPose> previous;
+    double searched_noise_px = 0;
+    int tracked_in_a_row = 0, tracked = 0;
+    std::mt19937 rng(5);
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      if (n == s.joints.size() / 2) {
+        seq.SetLifter(MakeLifter(next.profile));
+        alone = MakeLifter(next.profile);
+      }
+      const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask, 1.0, &rng);
+      const bool track = previous.has_value() && tracked_in_a_row + 1 < every;
+      auto expected = track ? alone.Track(k, s.camera, *previous, searched_noise_px)
+                            : alone.Lift(k, s.camera, previous ? &*previous : nullptr);
+      auto r = seq.Lift(k, s.camera);
+      ASSERT_TRUE(expected.ok() && r.ok()) << "frame " << n;
+      EXPECT_EQ(r->flags, expected->flags) << "frame " << n;
+      EXPECT_EQ(r->iterations, expected->iterations) << "frame " << n;
+      for (int j = 0; j < kNumJoints; ++j) {
+        EXPECT_EQ(r->joints[j], expected->joints[j]) << "frame " << n << " joint " << j;
+      }
+      previous = expected->pose;
+      if (expected->flags & kTracked) {
+        ++tracked;
+        ++tracked_in_a_row;
+      } else {
+        tracked_in_a_row = 0;
+        searched_noise_px = expected->noise_px;
+      }
+    }
+    EXPECT_GT(tracked, static_cast<int>(s.joints.size()) / 2);
+  }
 }
 
 TEST(LifterTest, TrackingFromThePreviousPoseIsExactAndARefusedTrackSearches) {

@@ -204,9 +204,17 @@ class Lifter {
   const LiftOptions& options() const { return options_; }
 
  private:
-  // Tracks when stream_noise_px >= 0, else searches.
+  friend class SequenceLifter;
+  // Tracks when stream_noise_px >= 0, else searches. `previous_joints`, if
+  // given, must be ForwardKinematics of `previous` under this lifter's
+  // profile in the right-hand model frame (what `model_joints` received for
+  // the frame that returned `previous`): tracking then starts from them
+  // instead of computing them again. `model_joints`, if given, receives the
+  // result's joints in that frame (not mirrored for a left hand).
   absl::StatusOr<LiftResult> LiftFrame(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
-                                       const HandPose* previous, double stream_noise_px) const;
+                                       const HandPose* previous, double stream_noise_px,
+                                       const Joints3* previous_joints = nullptr,
+                                       Joints3* model_joints = nullptr) const;
   Lifter(std::shared_ptr<const HandProfile> profile,
          std::shared_ptr<const HandTables> tables, const LiftOptions& options)
       : profile_(std::move(profile)),
@@ -231,16 +239,24 @@ class SequenceLifter {
   // Forgets the previous frame (e.g. after the hand left the view).
   void Reset() {
     previous_.reset();
+    previous_joints_.reset();
     tracked_in_a_row_ = 0;
     searched_noise_px_ = 0;
   }
-  // Swaps the profile (e.g. after calibration) keeping the stream state.
-  void SetLifter(Lifter lifter) { lifter_ = std::move(lifter); }
+  // Swaps the profile (e.g. after calibration) keeping the stream state
+  // (the previous pose; its joints under the old profile are dropped).
+  void SetLifter(Lifter lifter) {
+    lifter_ = std::move(lifter);
+    previous_joints_.reset();
+  }
   const Lifter& lifter() const { return lifter_; }
 
  private:
   Lifter lifter_;
   std::optional<HandPose> previous_;
+  // previous_'s joints under lifter_'s profile, right-hand model frame: a
+  // tracked frame starts from them (Lifter::LiftFrame).
+  std::optional<Joints3> previous_joints_;
   int tracked_in_a_row_ = 0;
   double searched_noise_px_ = 0;  // the last searched frame's noise_px
 };
