@@ -406,7 +406,7 @@ absl::Status ValidateUserId(absl::string_view user_id, absl::string_view field) 
 
 HandLiftService::HandLiftService(const SessionEnv* env, WorkerPool* control_pool,
                                  SessionRegistry* registry, ServiceOptions options)
-    : env_(env), control_pool_(control_pool), registry_(registry), options_(std::move(options)) {}
+    : env_(env), control_pool_(control_pool), registry_(registry), options_(options) {}
 
 grpc::ServerUnaryReactor* HandLiftService::RunUnary(grpc::CallbackServerContext* ctx,
                                                     const char* method,

@@ -207,7 +207,7 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
   if (run_now) {
     Work work{sink, std::move(frame)};
     auto self = shared_from_this();
-    auto task = [self, w = std::move(work)]() mutable { self->Process(std::move(w)); };
+    auto task = [self, w = std::move(work)] { self->Process(w); };
     if (!env_->lift_pool->Post(std::move(task))) {
       // The pool stops only after every session drained; not answered.
       {
@@ -228,10 +228,10 @@ void Session::LiftClaimed() {
     work = std::move(claimed_);
     claimed_.reset();
   }
-  if (work) Process(*std::move(work));
+  if (work) Process(*work);
 }
 
-void Session::Process(Work work) {
+void Session::Process(const Work& work) {
   const IncomingFrame& frame = work.frame;
   v1::PoseOut out;
   bool calibrate_this = false;
@@ -335,7 +335,7 @@ void Session::Process(Work work) {
     // Re-posted rather than looped so sessions share the pool fairly.
     auto self = shared_from_this();
     std::shared_ptr<FrameSink> next_sink = next->sink;
-    auto task = [self, w = std::move(*next)]() mutable { self->Process(std::move(w)); };
+    auto task = [self, w = std::move(*next)] { self->Process(w); };
     if (!env_->lift_pool->Post(std::move(task))) {
       {
         absl::MutexLock lock(&mu_);

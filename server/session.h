@@ -164,7 +164,7 @@ class Session : public std::enable_shared_from_this<Session> {
     std::shared_ptr<FrameSink> sink;
     IncomingFrame frame;
   };
-  void Process(Work work);
+  void Process(const Work& work);
   // A Pose for a reply: from the environment's pool if it has one.
   std::unique_ptr<v1::Pose> NewPose() const {
     return env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();

@@ -32,7 +32,6 @@ namespace {
 
 using handlift::client::Client;
 using handlift::client::Pose;
-using handlift::client::Session;
 
 thread_local std::string last_error;
 
