@@ -236,15 +236,19 @@ for name in $(pair_names open) $(pair_names closed); do
     python3 - "$f" "$name" <<'EOF'
 import json, sys
 r = json.load(open(sys.argv[1])); b = r["vs_baseline"]; lat = r["latency_ms"]["rtt"]
+e = json.load(open(sys.argv[1].replace("-service.json", "-echo.json")))
+# The echo's CPU per frame tells how fast the host ran the machine in this
+# pair: the open-loop ratio is higher when it is slow (docs/performance.md,
+# session 26).
 print(f"{sys.argv[2]:6s} errors {r['total_errors']}  frames/s {r['achieved_fps']:.0f} vs echo "
       f"{b['baseline_achieved_fps']:.0f} (x{b['throughput_ratio']:.3f})  p50 {lat['p50']:.3f} ms "
       f"(x{b['rtt_p50_ratio']:.2f})  p99 {lat['p99']:.3f} ms vs echo {b['baseline_rtt']['p99']:.3f} "
       f"(x{b['rtt_p99_ratio']:.2f})  p99.9 x{b['rtt_p99_9_ratio']:.2f}  "
       f"from-schedule p99 x{b['rtt_from_schedule_p99_ratio']:.2f}  "
-      f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame, RSS {r['server']['rss_mb_peak']:.0f} MiB")
+      f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame (echo "
+      f"{e['server']['cpu_us_per_frame']:.1f}), RSS {r['server']['rss_mb_peak']:.0f} MiB")
 # The host's pauses in each window (the loadgen's real-time probe), so a
 # ratio skewed by the machine rather than the server can be seen as such.
-e = json.load(open(sys.argv[1].replace("-service.json", "-echo.json")))
 def host(x):
     h = x.get("host_probe", {})
     if not h.get("ran"):
