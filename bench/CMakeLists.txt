@@ -30,7 +30,8 @@ if(HANDLIFT_BUILD_SERVICE)
     loadgen/host_probe.cc
     loadgen/loadgen.cc
     loadgen/proc_stats.cc
-    loadgen/report.cc)
+    loadgen/report.cc
+    loadgen/turn_bootstrap.cc)
   target_include_directories(handlift_loadgen_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(handlift_loadgen_lib
     PUBLIC handlift_proto handlift_core gRPC::grpc++ absl::status absl::statusor

@@ -265,6 +265,11 @@ if "interleave" in r:
     i = r["interleave"]
     print(f"{'':6s} interleaved: {i['turns']} turns of {i['slice_s']:g} s each, the first "
           f"{i['settle_s']:g} s of each not measured, over {i['span_s']:.0f} s")
+# How far the p99 ratio moves over the run's pairs of turns (interleaved).
+iv = b.get("rtt_p99_ratio_interval")
+if iv:
+    print(f"{'':6s} p99 ratio's {100 * iv['level']:.0f}% interval over its {iv['turn_pairs']} pairs "
+          f"of turns: x{iv['low']:.2f}-x{iv['high']:.2f} (paired bootstrap)")
 # The loadgen's reasons to doubt this ratio (ComparabilityCautions).
 for c in b.get("cautions", []):
     print(f"{'':6s} caution: {c}")
@@ -303,5 +308,12 @@ print(f"{scen:6s} {label}: median x{statistics.median(xs):.3f}, range x{min(xs):
       f"({', '.join(f'x{x:.3f}' for x in xs)}); acceptance met in {sum(met)} of {len(xs)} pairs, "
       f"{sum(m and not c for m, c in zip(met, cautioned))} of them without a caution")
 EOF
+    # Every pair's turns as one longer run: its p99 ratio, and how far that
+    # moves over the pairs of turns (handlift-loadgen --pool-pair).
+    if [ "$scen" = open ] && ((interleave)); then
+      pool=()
+      for f in "${files[@]}"; do pool+=(--pool-pair "$f,${f%-service.json}-echo.json"); done
+      printf 'open   ' && "$loadgen_bin" "${pool[@]}" || true
+    fi
   done
 fi

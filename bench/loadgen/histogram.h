@@ -22,6 +22,7 @@ class Histogram {
   int64_t min_ns() const { return count_ ? min_ : 0; }
   int64_t max_ns() const { return max_; }
   double mean_ns() const { return count_ ? static_cast<double>(sum_) / count_ : 0; }
+  int64_t sum_ns() const { return sum_; }
   // The value at quantile q in [0, 1]: the upper bound of the bucket that
   // holds the ceil(q * count)-th smallest value, clamped to [min, max]
   // (so it never understates). 0 if empty.

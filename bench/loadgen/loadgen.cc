@@ -179,6 +179,9 @@ struct RunState {
   };
   int64_t slice_ns = 1'000'000'000;
   std::vector<Slice> slices ABSL_GUARDED_BY(mu);
+  // Interleaved: the round trips of each of this server's measured turns
+  // (LoadReport::turn_rtt_histograms), allocated with the slices.
+  std::vector<Histogram> turn_rtt ABSL_GUARDED_BY(mu);
 
   // Interleaved, from turn_origin_ns on: the turn `t_ns` falls in, and how
   // far into it.
@@ -212,6 +215,13 @@ struct RunState {
   }
   Slice& SliceOf(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) {
     return slices[SliceIndex(sched_ns)];
+  }
+  // Interleaved: the measured turn a measured instant falls in, counting
+  // this server's turns only. The window starts at a cycle's start.
+  Histogram& TurnRttOf(int64_t sched_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) {
+    const int64_t i =
+        (TurnOf(sched_ns) - TurnOf(measure_start_ns.load(std::memory_order_relaxed))) / legs;
+    return turn_rtt[static_cast<size_t>(std::clamp<int64_t>(i, 0, std::ssize(turn_rtt) - 1))];
   }
   void Error(const std::string& key) {
     absl::MutexLock lock(&mu);
@@ -561,6 +571,7 @@ class SessionStream {
       RunState::Slice& slice = run_->SliceOf(sched_ns);
       const int64_t server_time = r.server_send_time_ns() - r.server_receive_time_ns();
       run_->rtt.Record(recv_ns - sent_ns);
+      if (!run_->turn_rtt.empty()) run_->TurnRttOf(sched_ns).Record(recv_ns - sent_ns);
       slice.rtt_scheduled.Record(recv_ns - sched_ns);
       run_->server_time.Record(server_time);
       slice.server_time_max_ns = std::max(slice.server_time_max_ns, server_time);
@@ -820,6 +831,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
     run.slice_ns = std::max<int64_t>(1'000'000'000, (span_ns + kMaxSlices - 1) / kMaxSlices);
     absl::MutexLock lock(&run.mu);
     run.slices.resize(static_cast<size_t>((span_ns + run.slice_ns - 1) / run.slice_ns));
+    run.turn_rtt.resize(static_cast<size_t>(turns));
   }
   // Declared after the legs' streams, so it is destroyed first: its threads
   // are joined before the streams their events refer to go away. One set of
@@ -1160,6 +1172,7 @@ absl::StatusOr<std::vector<LoadReport>> RunLegs(const LoadgenOptions& o,
       report.to_server = LatencySummary::Of(to_server);
       report.from_server = LatencySummary::Of(run.from_server);
       report.rtt_histogram = run.rtt;
+      report.turn_rtt_histograms = run.turn_rtt;
       report.rtt_scheduled_histogram = rtt_scheduled;
       report.interval_s = 1e-9 * static_cast<double>(run.slice_ns);
       const int64_t window_p99 = rtt_scheduled.Quantile(0.99);

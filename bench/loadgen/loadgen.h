@@ -22,6 +22,7 @@
 
 #include "absl/status/statusor.h"
 #include "loadgen/histogram.h"
+#include "loadgen/turn_bootstrap.h"
 
 namespace handlift::loadgen {
 
@@ -253,6 +254,11 @@ struct LoadReport {
   LatencySummary to_server;    // server_receive - send
   LatencySummary from_server;  // receive - server_send
   Histogram rtt_histogram, rtt_scheduled_histogram;
+  // Interleaved: rtt_histogram split by this server's measured turns, in
+  // order (interleave.turns of them; they sum to rtt_histogram). Turn i of
+  // both servers' reports lie next to each other in time, the pair that
+  // PairedTurnBootstrap (turn_bootstrap.h) resamples. Empty otherwise.
+  std::vector<Histogram> turn_rtt_histograms;
   // The measured window in slices of interval_s (1 s; longer for windows
   // over 600 s, so there are at most 600), in order.
   double interval_s = 0;
@@ -319,6 +325,10 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
 // 5 us and 5 times the other's. Empty when none applies or nothing was
 // measured.
 std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadReport& baseline);
+// The two reports' measured turns paired by index (turn_rtt_histograms), for
+// PairedTurnBootstrap: empty unless both hold the same number of turns, at
+// least 2. The pointers are into the reports, which must outlive them.
+std::vector<TurnPair> TurnPairsOf(const LoadReport& r, const LoadReport& baseline);
 
 }  // namespace handlift::loadgen
 

@@ -4,8 +4,10 @@
 #include <optional>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
@@ -80,6 +82,10 @@ round-trip latency, throughput, drops, errors and calibration times.
   --interleave-settle S     the first S of every turn is not measured (default 0.1):
                             streams idle for a turn start again on cold caches
   --fail-on-errors          exit 3 if any error was counted
+  --pool-pair SERVICE.json,ECHO.json
+                            no run: pool the measured turns of interleaved runs' two
+                            reports (repeat for each run) and print the p99 ratio of
+                            all their frames with its interval over the pairs of turns
 Exit codes: 0 ok, 1 the run failed, 2 usage error, 3 errors counted (--fail-on-errors).
 )";
 
@@ -97,6 +103,65 @@ bool ReadFile(const std::string& path, std::string* out) {
   return static_cast<bool>(f) || f.eof();
 }
 
+absl::StatusOr<handlift::loadgen::LoadReport> ReadReport(const std::string& path) {
+  std::string text;
+  if (!ReadFile(path, &text)) return absl::NotFoundError(path + ": cannot read");
+  return handlift::loadgen::ParseReportJson(text, path);
+}
+
+// --pool-pair: every run's turns together, as if one longer run. A run whose
+// reports hold no turns (not interleaved, or from before the turns were
+// written) is refused by name rather than left out.
+int PoolPairs(const std::vector<std::pair<std::string, std::string>>& paths) {
+  using handlift::loadgen::Histogram;
+  using handlift::loadgen::LoadReport;
+  std::vector<LoadReport> reports;  // service, echo, service, echo, ...
+  reports.reserve(2 * paths.size());
+  for (const auto& [service, echo] : paths) {
+    for (const std::string& path : {service, echo}) {
+      auto r = ReadReport(path);
+      if (!r.ok()) {
+        std::fprintf(stderr, "handlift-loadgen: %s\n", std::string(r.status().message()).c_str());
+        return 1;
+      }
+      reports.push_back(*std::move(r));
+    }
+  }
+  std::vector<handlift::loadgen::TurnPair> pairs;
+  Histogram service_all, echo_all;
+  for (size_t k = 0; k < paths.size(); ++k) {
+    const LoadReport& s = reports[2 * k];
+    const LoadReport& e = reports[2 * k + 1];
+    const std::vector<handlift::loadgen::TurnPair> run = handlift::loadgen::TurnPairsOf(s, e);
+    if (run.empty()) {
+      std::fprintf(stderr,
+                   "handlift-loadgen: --pool-pair %s,%s: no pairs of turns (both reports need "
+                   "histograms.rtt_by_turn, as many in each, from one interleaved run)\n",
+                   paths[k].first.c_str(), paths[k].second.c_str());
+      return 1;
+    }
+    pairs.insert(pairs.end(), run.begin(), run.end());
+    for (const auto& p : run) {
+      service_all.Merge(*p.first);
+      echo_all.Merge(*p.second);
+    }
+  }
+  auto interval = handlift::loadgen::PairedTurnBootstrap(pairs, 0.99, 0.90, 2000);
+  if (!interval.ok()) {
+    std::fprintf(stderr, "handlift-loadgen: %s\n",
+                 std::string(interval.status().message()).c_str());
+    return 1;
+  }
+  std::printf(
+      "pooled over %zu runs, %d pairs of turns, %lld / %lld frames: p99 %.3f ms vs %.3f ms, "
+      "x%.3f; 90%% interval x%.3f-x%.3f (paired bootstrap over the turns, %d resamples)\n",
+      paths.size(), interval->turn_pairs, static_cast<long long>(service_all.count()),
+      static_cast<long long>(echo_all.count()), 1e-6 * service_all.Quantile(0.99),
+      1e-6 * echo_all.Quantile(0.99), interval->ratio, interval->low, interval->high,
+      interval->resamples);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -111,6 +176,7 @@ int main(int argc, char** argv) {
   handlift::loadgen::InterleaveOptions il;
   std::string json_path, baseline_path, frames_csv_path, il_json_path, il_frames_csv_path;
   bool fail_on_errors = false;
+  std::vector<std::pair<std::string, std::string>> pool_pairs;  // --pool-pair
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -216,11 +282,17 @@ int main(int argc, char** argv) {
       ok = dbl(&il.slice_s);
     } else if (a == "--interleave-settle") {
       ok = dbl(&il.settle_s);
+    } else if (a == "--pool-pair") {
+      const size_t comma = v.find(',');
+      ok = comma != std::string::npos && comma > 0 && comma + 1 < v.size();
+      if (ok) pool_pairs.emplace_back(v.substr(0, comma), v.substr(comma + 1));
     } else {
       return UsageError("unknown option " + a);
     }
     if (!ok) return UsageError(a + ": bad value '" + v + "'");
   }
+
+  if (!pool_pairs.empty()) return PoolPairs(pool_pairs);
 
   const bool interleaved = !il.target.empty();
   if (interleaved && !baseline_path.empty()) {

@@ -1,6 +1,7 @@
 // The load report: human summary, JSON, and reading a baseline back.
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -44,6 +45,37 @@ json HistogramJson(const Histogram& h) {
     buckets.push_back({b.lower_ns, b.upper_ns, b.count});
   }
   return {{"unit", "ns"}, {"buckets_lower_upper_count", buckets}};
+}
+
+// A turn's histogram with what FromBuckets needs to rebuild it exactly.
+json TurnHistogramJson(const Histogram& h) {
+  json j = HistogramJson(h);
+  j["min_ns"] = h.min_ns();
+  j["max_ns"] = h.max_ns();
+  j["sum_ns"] = h.sum_ns();
+  return j;
+}
+
+Histogram HistogramFromJson(const json& j) {
+  std::vector<Histogram::Bucket> buckets;
+  for (const json& b : j.at("buckets_lower_upper_count")) {
+    buckets.push_back({b.at(0).get<int64_t>(), b.at(1).get<int64_t>(), b.at(2).get<int64_t>()});
+  }
+  return Histogram::FromBuckets(buckets, j.value("min_ns", int64_t{0}),
+                                j.value("max_ns", int64_t{0}), j.value("sum_ns", int64_t{0}));
+}
+
+// The p99 ratio's spread over the run's pairs of turns: 90 % of 2000
+// resamples, a fixed seed so the same reports always print the same interval.
+constexpr double kIntervalLevel = 0.90;
+constexpr int kResamples = 2000;
+
+std::optional<QuantileRatioInterval> P99Interval(const LoadReport& r, const LoadReport& b) {
+  const std::vector<TurnPair> pairs = TurnPairsOf(r, b);
+  if (pairs.empty()) return std::nullopt;
+  auto interval = PairedTurnBootstrap(pairs, 0.99, kIntervalLevel, kResamples);
+  if (!interval.ok()) return std::nullopt;  // an empty turn: no interval to give
+  return *interval;
 }
 
 double Ratio(double a, double b) { return b > 0 ? a / b : 0; }
@@ -287,6 +319,13 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
         q.p50, q.p90, q.p99, q.p999);
     if (o.mode == Mode::kOpenLoop) absl::StrAppendFormat(&s, "; from-schedule p99 %.2fx", q.sched_p99);
     s += "\n";
+    if (const auto p99 = P99Interval(r, *baseline)) {
+      absl::StrAppendFormat(&s,
+                            "  p99 ratio's %.0f%% interval over the %d pairs of turns: "
+                            "%.2fx-%.2fx (paired bootstrap, %d resamples; what changes "
+                            "between runs is not in it)\n",
+                            100 * p99->level, p99->turn_pairs, p99->low, p99->high, p99->resamples);
+    }
     const std::vector<std::string> cautions = ComparabilityCautions(r, *baseline);
     if (!cautions.empty()) {
       absl::StrAppend(
@@ -462,6 +501,11 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
   j["intervals"] = IntervalsJson(r);
   j["histograms"] = {{"rtt", HistogramJson(r.rtt_histogram)},
                      {"rtt_from_schedule", HistogramJson(r.rtt_scheduled_histogram)}};
+  if (!r.turn_rtt_histograms.empty()) {
+    json turns = json::array();
+    for (const Histogram& h : r.turn_rtt_histograms) turns.push_back(TurnHistogramJson(h));
+    j["histograms"]["rtt_by_turn"] = turns;
+  }
   j["calibration"] = {{"sessions_calibrating", r.sessions_calibrating},
                       {"sessions_calibrated", r.sessions_calibrated},
                       {"sessions_failed", r.sessions_calibration_failed},
@@ -510,8 +554,24 @@ std::string ReportJson(const LoadReport& r, const LoadReport* baseline) {
                         {"rtt_p99_9_ratio", q.p999},
                         {"rtt_from_schedule_p99_ratio", q.sched_p99},
                         {"cautions", ComparabilityCautions(r, *baseline)}};
+    if (const auto p99 = P99Interval(r, *baseline)) {
+      j["vs_baseline"]["rtt_p99_ratio_interval"] = {{"level", p99->level},
+                                                    {"low", p99->low},
+                                                    {"high", p99->high},
+                                                    {"turn_pairs", p99->turn_pairs},
+                                                    {"resamples", p99->resamples}};
+    }
   }
   return j.dump(2) + "\n";
+}
+
+std::vector<TurnPair> TurnPairsOf(const LoadReport& r, const LoadReport& baseline) {
+  const std::vector<Histogram>& a = r.turn_rtt_histograms;
+  const std::vector<Histogram>& b = baseline.turn_rtt_histograms;
+  std::vector<TurnPair> pairs;
+  if (a.size() != b.size() || a.size() < 2) return pairs;
+  for (size_t i = 0; i < a.size(); ++i) pairs.push_back({&a[i], &b[i]});
+  return pairs;
 }
 
 absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source) {
@@ -558,6 +618,10 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
       r.machine.sampled = m->value("sampled", false);
       r.machine.other_cores = m->value("other_cores", 0.0);
       r.machine.others_own_cores = m->value("others_own_cores", -1.0);
+    }
+    if (const auto h = j.find("histograms"); h != j.end() && h->contains("rtt_by_turn")) {
+      for (const json& t : h->at("rtt_by_turn"))
+        r.turn_rtt_histograms.push_back(HistogramFromJson(t));
     }
     r.loadgen_cpus = j.value("loadgen_cpus", std::vector<int>());
     r.machine_cpus = j.value("machine_cpus", std::vector<int>());

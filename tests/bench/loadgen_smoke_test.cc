@@ -124,6 +124,7 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
   // The measured window started after calibration and ran its length.
   EXPECT_GE(r->warmup_used_s, 1.0);
   EXPECT_NEAR(r->measured_window_s, 2.0, 0.3);
+  EXPECT_TRUE(r->turn_rtt_histograms.empty());  // turns only when interleaved
   // 4 x 30 Hz offered; at this load everything is answered.
   EXPECT_NEAR(r->offered_fps, 120, 15);
   EXPECT_GT(r->achieved_fps, 0.9 * r->offered_fps);
@@ -427,6 +428,16 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
     ExpectFramesInOwnTurns(*r);
     EXPECT_TRUE(r->server.sampled);
     EXPECT_GT(r->server.cpu_s_per_frame, 0);
+    // Its round trips turn by turn, which add up to the window's.
+    ASSERT_EQ(r->turn_rtt_histograms.size(), 3u);
+    Histogram turns;
+    for (const Histogram& t : r->turn_rtt_histograms) {
+      EXPECT_GT(t.count(), 0);
+      turns.Merge(t);
+    }
+    EXPECT_EQ(turns.count(), r->rtt_histogram.count());
+    EXPECT_EQ(turns.sum_ns(), r->rtt_histogram.sum_ns());
+    EXPECT_EQ(turns.Quantile(0.99), r->rtt_histogram.Quantile(0.99));
     // Its own turns' 1 s slices only, one a turn.
     ASSERT_EQ(r->intervals.size(), 3u);
     for (size_t k = 0; k < 3; ++k) {
@@ -444,6 +455,10 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   EXPECT_DOUBLE_EQ(s.loadgen_cpu_cores, e.loadgen_cpu_cores);
   EXPECT_NE(HumanSummary(s).find("interleaved with [echo] " + il.target + ": 3 turns of 1 s"),
             std::string::npos);
+  // The p99 ratio comes with its spread over the pairs of turns.
+  EXPECT_NE(HumanSummary(s, &e).find("p99 ratio's 90% interval over the 3 pairs of turns: "),
+            std::string::npos);
+  EXPECT_NE(ReportJson(s, &e).find("\"rtt_p99_ratio_interval\""), std::string::npos);
 
   // The reports read back as interleaved with each other, which is no
   // caution; against a report measured on its own, it is.
@@ -454,6 +469,20 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   EXPECT_TRUE(s_back->interleave.on);
   EXPECT_EQ(s_back->interleave.with_target, il.target);
   EXPECT_EQ(s_back->interleave.turns, 3);
+  // The turns read back whole, so runs can be pooled (--pool-pair).
+  ASSERT_EQ(s_back->turn_rtt_histograms.size(), 3u);
+  ASSERT_EQ(e_back->turn_rtt_histograms.size(), 3u);
+  for (size_t t = 0; t < 3; ++t) {
+    const Histogram& was = s.turn_rtt_histograms[t];
+    const Histogram& back = s_back->turn_rtt_histograms[t];
+    EXPECT_EQ(back.count(), was.count());
+    EXPECT_EQ(back.min_ns(), was.min_ns());
+    EXPECT_EQ(back.max_ns(), was.max_ns());
+    EXPECT_EQ(back.sum_ns(), was.sum_ns());
+    EXPECT_EQ(back.Quantile(0.5), was.Quantile(0.5));
+    EXPECT_EQ(back.Quantile(0.99), was.Quantile(0.99));
+  }
+  EXPECT_EQ(TurnPairsOf(*s_back, *e_back).size(), 3u);
   for (const std::string& c : ComparabilityCautions(*s_back, *e_back)) {
     EXPECT_EQ(c.find("not interleaved"), std::string::npos) << c;
   }
