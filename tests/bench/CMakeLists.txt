@@ -10,8 +10,10 @@ if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH)
   handlift_add_test(turn_bootstrap_test SOURCES turn_bootstrap_test.cc LIBS handlift_loadgen_lib)
 endif()
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH AND TARGET handlift-server)
-  handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib)
+  handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib
+                    absl::str_format)
   target_compile_definitions(loadgen_smoke_test PRIVATE
-                             HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>")
-  add_dependencies(loadgen_smoke_test handlift-server)
+                             HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>"
+                             HANDLIFT_LOADGEN_BINARY="$<TARGET_FILE:handlift-loadgen>")
+  add_dependencies(loadgen_smoke_test handlift-server handlift-loadgen)
 endif()

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -25,6 +26,7 @@
 #include <gtest/gtest.h>
 
 #include "absl/strings/ascii.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "loadgen/affinity.h"
 #include "loadgen/histogram.h"
@@ -32,6 +34,18 @@
 
 namespace handlift::loadgen {
 namespace {
+
+// handlift-loadgen's exit code and output (stderr too) for `args`.
+std::pair<int, std::string> RunLoadgen(const std::string& args) {
+  const std::string command = std::string(HANDLIFT_LOADGEN_BINARY) + " " + args + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) return {-1, "popen failed"};
+  std::string out;
+  char buf[4096];
+  for (size_t n; (n = fread(buf, 1, sizeof buf, pipe)) > 0;) out.append(buf, n);
+  const int status = pclose(pipe);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
 
 // handlift-server as a child process; its first stdout line names the port.
 class SpawnedServer {
@@ -493,6 +507,28 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   EXPECT_EQ(mixed[0],
             "the two windows were not interleaved with each other (service: interleaved with " +
                 il.target + ", echo: on its own)");
+
+  // Runs pooled from their reports on the command line: the same run twice
+  // is its own p99 ratio over twice the pairs of turns; a report without
+  // turns is refused by name.
+  const std::string dir = ::testing::TempDir();
+  const std::string service_json = dir + "/pool_service.json", echo_json = dir + "/pool_echo.json",
+                    alone_json = dir + "/pool_alone.json";
+  std::ofstream(service_json) << ReportJson(s, &e);
+  std::ofstream(echo_json) << ReportJson(e);
+  LoadReport no_turns = e;
+  no_turns.turn_rtt_histograms.clear();
+  std::ofstream(alone_json) << ReportJson(no_turns);
+  const std::string pair = "--pool-pair " + service_json + "," + echo_json;
+  const auto [code, out] = RunLoadgen(pair + " " + pair);
+  EXPECT_EQ(code, 0) << out;
+  const double ratio = static_cast<double>(s.rtt_histogram.Quantile(0.99)) /
+                       static_cast<double>(e.rtt_histogram.Quantile(0.99));
+  EXPECT_NE(out.find("pooled over 2 runs, 6 pairs of turns"), std::string::npos) << out;
+  EXPECT_NE(out.find(absl::StrFormat(", x%.3f; 90%% interval x", ratio)), std::string::npos) << out;
+  const auto [refused, why] = RunLoadgen("--pool-pair " + service_json + "," + alone_json);
+  EXPECT_EQ(refused, 1) << why;
+  EXPECT_NE(why.find(alone_json + ": no pairs of turns"), std::string::npos) << why;
 }
 
 // Closed loop in turns between two echo servers: out of its turns a
