@@ -316,7 +316,9 @@ std::string FramesCsv(const LoadReport& r);
 absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::string& source);
 // Why a service / baseline ratio may say more about the machine (or the
 // generator) than about the server: a host pause of 20 ms or more in either
-// window (the probe's worst late wake-up; a quiet window's is a few ms), 0.1
+// window (the probe's worst late wake-up; a quiet window's is a few ms), the
+// host holding the CPUs for 0.25 % or more of either window (the probe's
+// late wake-ups summed per CPU; quiet windows stay under 0.04 %), 0.1
 // cores or more of other processes in either, the generator on different
 // CPUs or arming its reads differently (read_with_write) in the two, the
 // host running the CPUs 10 % or more slower in one (the probe's work unit

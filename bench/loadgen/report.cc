@@ -338,6 +338,7 @@ std::string HumanSummary(const LoadReport& r, const LoadReport* baseline) {
 
 std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadReport& baseline) {
   constexpr double kHostPauseMs = 20;
+  constexpr double kHostHeldShare = 0.0025;
   constexpr double kWorkUnitRatio = 1.10;
   constexpr double kOtherCores = 0.1;
   constexpr double kInterruptedP99Us = 5;
@@ -365,6 +366,23 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
       out.push_back(absl::StrFormat("the %s %s had a host pause of %.1f ms", label,
                                     x->interleave.on ? "turns" : "window",
                                     x->host_probe.max_late_ms));
+    }
+    // The probe's late wake-ups summed, per CPU, as a share of the window:
+    // the time the host held the CPUs. At a quarter of a per cent it is a
+    // good part of the time the slowest 1 % of the frames took (session 27's
+    // runs A and C, docs/performance.md: 0.55-1.48 % in the two pairs whose
+    // p99s were 4.7-11 ms and had no pause of 20 ms, at most 0.032 % in the
+    // other twenty windows).
+    if (x->host_probe.ran && x->host_probe.cpus > 0 && x->measured_window_s > 0) {
+      const double held =
+          x->host_probe.late_total_ms / (1e3 * x->measured_window_s * x->host_probe.cpus);
+      if (held >= kHostHeldShare) {
+        out.push_back(absl::StrFormat(
+            "the host held the CPUs for %.2f %% of the %s %s (the probe's late wake-ups, "
+            "%.0f ms on %d CPUs): enough to set part of its p99",
+            100 * held, label, x->interleave.on ? "turns" : "window", x->host_probe.late_total_ms,
+            x->host_probe.cpus));
+      }
     }
     if (shared_span && x == &baseline) continue;
     // From the processes' own accounts where they were read: the idle-time
@@ -599,6 +617,7 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
     r.achieved_fps = j.at("achieved_fps").get<double>();
     r.offered_fps = j.value("offered_fps", 0.0);
     r.total_errors = j.value("total_errors", int64_t{0});
+    r.measured_window_s = j.value("measured_window_s", 0.0);
     r.rtt = LatencyFromJson(j.at("latency_ms").at("rtt"));
     r.rtt_scheduled = LatencyFromJson(j.at("latency_ms").at("rtt_from_schedule"));
     // What ComparabilityCautions reads; reports from before these fields
@@ -607,6 +626,7 @@ absl::StatusOr<LoadReport> ParseReportJson(const std::string& text, const std::s
       r.host_probe.ran = h->value("ran", false);
       r.host_probe.max_late_ms = h->value("max_late_ms", 0.0);
       r.host_probe.late_total_ms = h->value("late_total_ms", 0.0);
+      r.host_probe.cpus = h->value("cpus", 0);
       r.host_probe.work_us_p50 = h->value("work_us_p50", 0.0);
       r.host_probe.work_us_p99 = h->value("work_us_p99", 0.0);
     }

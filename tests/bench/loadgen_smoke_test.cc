@@ -644,6 +644,28 @@ TEST(ComparabilityTest, QuietWindowsGetNoCautionAndEachDisturbanceIsNamed) {
       << c[2];
   // Nothing measured (no probe, no /proc): nothing to say.
   EXPECT_TRUE(ComparabilityCautions(LoadReport(), LoadReport()).empty());
+  // Run A pair 2's service turns (docs/performance.md, session 27): many
+  // pauses, none of 20 ms, that held the CPUs for 1.09 % of the time. A
+  // quiet window's few late wake-ups are no caution. Its JSON reads back.
+  LoadReport held = QuietWindow("service");
+  held.measured_window_s = 63.7;
+  held.host_probe.cpus = 2;
+  held.host_probe.late_total_ms = 41.1;  // run A pair 1's: 0.03 %
+  EXPECT_TRUE(ComparabilityCautions(held, QuietWindow("echo")).empty());
+  held.interleave.on = true;
+  held.host_probe.max_late_ms = 11.9;
+  held.host_probe.late_total_ms = 1384.4;
+  const std::vector<std::string> h = ComparabilityCautions(held, QuietWindow("echo"));
+  ASSERT_EQ(h.size(), 2u) << absl::StrJoin(h, "; ");  // and "not interleaved with each other"
+  EXPECT_EQ(h[1],
+            "the host held the CPUs for 1.09 % of the service turns (the probe's late wake-ups, "
+            "1384 ms on 2 CPUs): enough to set part of its p99");
+  held.interleave.on = false;
+  auto held_back = ParseReportJson(ReportJson(held), "service.json");
+  ASSERT_TRUE(held_back.ok()) << held_back.status();
+  const std::vector<std::string> h_back = ComparabilityCautions(*held_back, QuietWindow("echo"));
+  ASSERT_EQ(h_back.size(), 1u) << absl::StrJoin(h_back, "; ");
+  EXPECT_NE(h_back[0].find("1.09 % of the service window"), std::string::npos) << h_back[0];
   // The generator on one CPU for one side and anywhere for the other; the
   // same placement on both sides is no caution.
   LoadReport confined = QuietWindow("service");
