@@ -368,11 +368,11 @@ std::vector<std::string> ComparabilityCautions(const LoadReport& r, const LoadRe
                                     x->host_probe.max_late_ms));
     }
     // The probe's late wake-ups summed, per CPU, as a share of the window:
-    // the time the host held the CPUs. At a quarter of a per cent it is a
-    // good part of the time the slowest 1 % of the frames took (session 27's
-    // runs A and C, docs/performance.md: 0.55-1.48 % in the two pairs whose
-    // p99s were 4.7-11 ms and had no pause of 20 ms, at most 0.032 % in the
-    // other twenty windows).
+    // the time the host held the CPUs. At a quarter of a per cent, as many
+    // frames as a quarter of the slowest 1 % arrive while it holds one
+    // (docs/performance.md, session 27: 0.55-1.48 % in the two pairs whose
+    // p99s were 4.7-11 ms with no pause of 20 ms; at most 0.033 % in quiet
+    // windows).
     if (x->host_probe.ran && x->host_probe.cpus > 0 && x->measured_window_s > 0) {
       const double held =
           x->host_probe.late_total_ms / (1e3 * x->measured_window_s * x->host_probe.cpus);
