@@ -1,6 +1,7 @@
 #include "loadgen/turn_bootstrap.h"
 
 #include <cmath>
+#include <cstdint>
 #include <random>
 #include <vector>
 
@@ -18,6 +19,21 @@ Histogram Turn(std::mt19937_64& rng, int frames, double median_ns, double scale)
   return h;
 }
 
+// `turns` pairs of turns on a steady host, the first server `slower` times
+// the second.
+struct TwoServers {
+  std::vector<Histogram> a, b;
+};
+TwoServers SteadyTurns(uint64_t seed, int turns, int frames, double median_ns, double slower) {
+  std::mt19937_64 rng(seed);
+  TwoServers s;
+  for (int t = 0; t < turns; ++t) {
+    s.a.push_back(Turn(rng, frames, median_ns, slower));
+    s.b.push_back(Turn(rng, frames, median_ns, 1.0));
+  }
+  return s;
+}
+
 std::vector<TurnPair> Pairs(const std::vector<Histogram>& a, const std::vector<Histogram>& b) {
   std::vector<TurnPair> pairs;
   for (size_t i = 0; i < a.size(); ++i) pairs.push_back({&a[i], &b[i]});
@@ -25,12 +41,7 @@ std::vector<TurnPair> Pairs(const std::vector<Histogram>& a, const std::vector<H
 }
 
 TEST(PairedTurnBootstrapTest, TheRatioIsThatOfAllTheTurnsMerged) {
-  std::mt19937_64 rng(7);
-  std::vector<Histogram> a, b;
-  for (int t = 0; t < 12; ++t) {
-    a.push_back(Turn(rng, 5000, 150e3, 1.3));
-    b.push_back(Turn(rng, 5000, 150e3, 1.0));
-  }
+  const auto [a, b] = SteadyTurns(7, 12, 5000, 150e3, 1.3);
   Histogram all_a, all_b;
   for (int t = 0; t < 12; ++t) {
     all_a.Merge(a[t]);
@@ -79,12 +90,7 @@ TEST(PairedTurnBootstrapTest, TheIntervalHoldsTheTrueRatioThroughTheHostsDrift) 
 }
 
 TEST(PairedTurnBootstrapTest, TheSameSeedGivesTheSameInterval) {
-  std::mt19937_64 rng(3);
-  std::vector<Histogram> a, b;
-  for (int t = 0; t < 6; ++t) {
-    a.push_back(Turn(rng, 2000, 100e3, 1.2));
-    b.push_back(Turn(rng, 2000, 100e3, 1.0));
-  }
+  const auto [a, b] = SteadyTurns(3, 6, 2000, 100e3, 1.2);
   auto x = PairedTurnBootstrap(Pairs(a, b), 0.99, 0.9, 300, 5);
   auto y = PairedTurnBootstrap(Pairs(a, b), 0.99, 0.9, 300, 5);
   ASSERT_TRUE(x.ok() && y.ok());
