@@ -304,12 +304,7 @@ int main(int argc, char** argv) {
   }
   std::optional<handlift::loadgen::LoadReport> baseline;
   if (!baseline_path.empty()) {
-    std::string text;
-    if (!ReadFile(baseline_path, &text)) {
-      std::fprintf(stderr, "handlift-loadgen: %s: cannot read\n", baseline_path.c_str());
-      return 1;
-    }
-    auto b = handlift::loadgen::ParseReportJson(text, baseline_path);
+    auto b = ReadReport(baseline_path);
     if (!b.ok()) {
       std::fprintf(stderr, "handlift-loadgen: %s\n", std::string(b.status().message()).c_str());
       return 1;
