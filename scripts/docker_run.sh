@@ -6,7 +6,7 @@
 #  3. streams tests/client/data through it with the image's own
 #     handlift-client at 60 Hz (explicit profile) and prints RTT + accuracy;
 #     with a host build of `handlift`, compares against `handlift lift
-#     --sequence` (byte for byte);
+#     --sequence --defer-periodic-search` (the server's way; byte for byte);
 #  4. calibrates a user in-stream (60-frame window), restarts the container
 #     (SIGTERM drain) and checks that the returning user starts with the
 #     profile stored on the volume;
@@ -80,7 +80,8 @@ grep -q "90/90 frames lifted" "$out/lift.log" || fail "not every frame was lifte
 if [ -x "$build/tools/handlift" ]; then
   "$build/tools/handlift" lift --camera "$root/tests/client/data/camera.json" \
     --input "$root/tests/client/data/keypoints2d.csv" --output "$out/reference.csv" \
-    --hand right --profile "$root/tests/client/data/profile.json" --sequence 2>/dev/null
+    --hand right --profile "$root/tests/client/data/profile.json" --sequence \
+    --defer-periodic-search 2>/dev/null
   if cmp -s "$out/poses.csv" "$out/reference.csv"; then
     echo "output: identical to the host's handlift lift --sequence ($(wc -l <"$out/poses.csv") lines)"
   else

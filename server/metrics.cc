@@ -88,6 +88,21 @@ Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
                "Solves still running after --calibration-idle-promote-after, moved off SCHED_IDLE")
            .Register(r)
            .Add({});
+  searches_deferred_ = &BuildCounter()
+                            .Name("handlift_searches_deferred_total")
+                            .Help(
+                                "Periodic searches left to the idle-priority search pool "
+                                "(--defer-periodic-search)")
+                            .Register(r)
+                            .Add({});
+  deferred_searches_ran_idle_ =
+      &BuildCounter()
+           .Name("handlift_deferred_searches_ran_idle_total")
+           .Help(
+               "Deferred searches the search pool ran before the session's next frame needed "
+               "them")
+           .Register(r)
+           .Add({});
   calibration_seconds_ = &BuildHistogram()
                               .Name("handlift_calibration_seconds")
                               .Help("Calibrator Solve() wall time")
@@ -153,6 +168,8 @@ void Metrics::Calibration(bool ok, double seconds) {
   calibration_seconds_->Observe(seconds);
 }
 void Metrics::CalibrationPromoted() { calibration_promotions_->Increment(); }
+void Metrics::SearchDeferred() { searches_deferred_->Increment(); }
+void Metrics::DeferredSearchRanIdle() { deferred_searches_ran_idle_->Increment(); }
 void Metrics::StoreError(absl::string_view op) {
   store_errors_->Add({{"op", std::string(op)}}).Increment();
 }

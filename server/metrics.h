@@ -61,6 +61,11 @@ class Metrics {
   void Calibration(bool ok, double seconds);
   // A solve starved under --calibration-idle was moved to the normal policy.
   void CalibrationPromoted();
+  // --defer-periodic-search: a frame left its search to the search pool;
+  // the pool ran one (the rest ran on the session's next frame, or were
+  // dropped with the stream state).
+  void SearchDeferred();
+  void DeferredSearchRanIdle();
   void StoreError(absl::string_view op);
 
  private:
@@ -80,6 +85,8 @@ class Metrics {
   prometheus::Family<prometheus::Counter>* calibrations_;
   prometheus::Histogram* calibration_seconds_;
   prometheus::Counter* calibration_promotions_;
+  prometheus::Counter* searches_deferred_;
+  prometheus::Counter* deferred_searches_ran_idle_;
   prometheus::Family<prometheus::Counter>* store_errors_;
 };
 

@@ -65,6 +65,19 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
                      .idle_promote_after = options.calibration_idle_promote_after},
       [metrics = s.metrics_.get()] { metrics->CalibrationPromoted(); });
   s.control_pool_ = std::make_unique<WorkerPool>("control", std::max(1, options.control_workers));
+  if (options.lift_options.defer_periodic_search) {
+    // The deferred periodic searches (~40 us each, one per session every
+    // track_search_every frames) yield to frames: at nice 19 a waking frame
+    // thread preempts them at once. Not SCHED_IDLE: a thread preempted
+    // inside a lock the frames share (malloc's, say) waits for its share of
+    // a busy CPU, and SCHED_IDLE's is a fifth of nice 19's (one 60 ms stall
+    // of every read was seen under it; docs/performance.md, session 28).
+    // A search that has not run by the session's next frame runs on that
+    // frame.
+    s.search_pool_ =
+        std::make_unique<WorkerPool>("search", 1, WorkerPriority{.nice_increment = 19});
+    s.env_.search_pool = s.search_pool_.get();
+  }
   s.env_.lift_pool = s.lift_pool_.get();
   s.env_.calibration_pool = s.calibration_pool_.get();
   s.env_.store = s.store_.get();
@@ -177,6 +190,7 @@ void HandliftServer::Shutdown(absl::Duration deadline_in) {
   if (control_pool_) control_pool_->Shutdown();
   if (lift_pool_) lift_pool_->Shutdown();
   if (calibration_pool_) calibration_pool_->Shutdown();
+  if (search_pool_) search_pool_->Shutdown();
   absl::Status flushed = store_ ? store_->Flush() : absl::OkStatus();
   Log(LogLevel::kDebug, "drain_store_flushed",
       {{"seconds", absl::ToDoubleSeconds(absl::Now() - t0)}});

@@ -48,7 +48,13 @@ struct ServerOptions {
   bool lift_inline = true;
   absl::Duration test_lift_delay = absl::ZeroDuration();  // tests only
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();  // tests only
-  LiftOptions lift_options;
+  // The core's defaults, but with the periodic search deferred to after the
+  // reply (LiftOptions::defer_periodic_search, --defer-periodic-search).
+  LiftOptions lift_options = [] {
+    LiftOptions o;
+    o.defer_periodic_search = true;
+    return o;
+  }();
   CalibratorOptions calibrator_options;
 };
 
@@ -91,6 +97,7 @@ class HandliftServer {
   std::unique_ptr<ProfileStore> store_;
   std::unique_ptr<WorkerPool> lift_pool_;
   std::unique_ptr<WorkerPool> calibration_pool_;
+  std::unique_ptr<WorkerPool> search_pool_;  // null unless lift_options.defer_periodic_search
   std::unique_ptr<WorkerPool> control_pool_;
   SessionEnv env_;
   std::unique_ptr<SessionRegistry> registry_;

@@ -319,6 +319,16 @@ void Session::Process(const Work& work) {
   }
   const int discarded = work.sink->Send(std::move(out));
   env_->metrics->FramesDropped(discarded);
+  if (env_->search_pool != nullptr) {
+    // After the reply: the search this frame deferred must not hold it up.
+    // If the pool does not take it, the session's next lift runs it.
+    if (std::shared_ptr<PendingSearch> search = sequence_lifter_.pending_search()) {
+      env_->metrics->SearchDeferred();
+      env_->search_pool->TryPost([search, metrics = env_->metrics] {
+        if (search->Run()) metrics->DeferredSearchRanIdle();
+      });
+    }
+  }
 
   std::optional<Work> next;
   {

@@ -61,6 +61,9 @@ class FrameSink {
 struct SessionEnv {
   WorkerPool* lift_pool = nullptr;
   WorkerPool* calibration_pool = nullptr;
+  // Runs the periodic searches a session's lifter defers
+  // (LiftOptions::defer_periodic_search); null: the next frame runs them.
+  WorkerPool* search_pool = nullptr;
   ProfileStore* store = nullptr;
   Metrics* metrics = nullptr;
   PosePool* pose_pool = nullptr;  // replies' Poses; nullptr: allocated per reply

@@ -40,6 +40,14 @@ bool WorkerPool::Post(absl::AnyInvocable<void() &&> task) {
   return true;
 }
 
+bool WorkerPool::TryPost(absl::AnyInvocable<void() &&> task) {
+  if (!mu_.TryLock()) return false;
+  const bool accepted = !stopping_;
+  if (accepted) queue_.push_back(std::move(task));
+  mu_.Unlock();
+  return accepted;
+}
+
 void WorkerPool::Shutdown() {
   {
     absl::MutexLock lock(&mu_);

@@ -53,6 +53,11 @@ class WorkerPool {
   // Queues `task`; false (task not run, destroyed) after Shutdown() began.
   // Thread-safe; tasks may post further tasks.
   bool Post(absl::AnyInvocable<void() &&> task);
+  // As Post(), but false (task not run) rather than wait when another thread
+  // holds the pool's lock: for a frame's thread posting to a low-priority
+  // pool, whose thread, preempted while holding the lock, could hold the
+  // frame up for as long as the machine is busy.
+  bool TryPost(absl::AnyInvocable<void() &&> task);
 
   // Stops accepting tasks (Post from then on, even by a running task,
   // returns false), runs every task already queued, joins the threads.

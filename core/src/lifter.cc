@@ -1412,11 +1412,48 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   return r;
 }
 
+PendingSearch::Outcome PendingSearch::Compute() const {
+  Outcome o;
+  o.result = lifter_.LiftFrame(keypoints_, camera_, &previous_, /*stream_noise_px=*/-1, nullptr,
+                               &o.joints);
+  return o;
+}
+
+bool PendingSearch::Run() {
+  int expected = kQueued;
+  if (!state_.compare_exchange_strong(expected, kRunning, std::memory_order_acq_rel)) return false;
+  outcome_ = Compute();
+  state_.store(kDone, std::memory_order_release);
+  return true;
+}
+
+PendingSearch::Outcome PendingSearch::Resolve() {
+  if (done() || Run()) return outcome_;
+  // Another thread is running it: the same search, computed again here,
+  // rather than waiting for a thread that may be at a lower priority.
+  return Compute();
+}
+
+void SequenceLifter::AdoptPendingSearch() {
+  if (pending_ == nullptr) return;
+  const PendingSearch::Outcome o = pending_->Resolve();
+  pending_.reset();
+  if (!o.result.ok()) return;  // the frame's tracked pose stands; the next frame is due again
+  previous_ = o.result->pose;
+  previous_joints_ = o.joints;
+  tracked_in_a_row_ = 0;
+  searched_noise_px_ = o.result->noise_px;
+}
+
 absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
                                                 const CameraIntrinsics& camera) {
+  AdoptPendingSearch();
   const LiftOptions& o = lifter_.options();
-  const bool track = previous_.has_value() && o.track &&
-                     (o.track_search_every == 0 || tracked_in_a_row_ + 1 < o.track_search_every);
+  const bool can_track = previous_.has_value() && o.track;
+  const bool search_due =
+      o.track_search_every != 0 && tracked_in_a_row_ + 1 >= o.track_search_every;
+  const bool defer = can_track && search_due && o.defer_periodic_search;
+  const bool track = can_track && (!search_due || defer);
   // Tracking's stream noise is a searched frame's noise_px, finite and
   // >= 0, as Lifter::Track requires of it.
   Joints3 joints;
@@ -1424,6 +1461,9 @@ absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
                              track ? searched_noise_px_ : -1,
                              previous_joints_ ? &*previous_joints_ : nullptr, &joints);
   if (r.ok()) {
+    if (defer && (r->flags & kTracked) != 0) {
+      pending_ = std::make_shared<PendingSearch>(lifter_, keypoints, camera, *previous_);
+    }
     previous_ = r->pose;
     previous_joints_ = joints;
     if ((r->flags & kTracked) != 0) {

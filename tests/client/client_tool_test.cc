@@ -1,5 +1,6 @@
 // handlift-client end to end: with the same profile its output equals
-// `handlift lift --sequence`'s, in lock step and at 60 Hz; --truth prints
+// `handlift lift --sequence --defer-periodic-search`'s (the server's default), in
+// lock step and at 60 Hz; --truth prints
 // the accuracy; --health; usage and input errors. Runs the built binaries
 // against a spawned server; skipped when one of them is not built.
 #include <gmock/gmock.h>
@@ -99,7 +100,9 @@ TEST_F(ClientToolTest, OutputEqualsHandliftLiftSequenceInLockStepAndAt60Hz) {
   std::string out;
   ASSERT_EQ(RunCommand({CliBinary(), "lift", "--camera", DataPath("camera.json"), "--input",
                         DataPath("keypoints2d.csv"), "--output", reference, "--hand", "right",
-                        "--profile", DataPath("profile.json"), "--sequence"},
+                        "--profile", DataPath("profile.json"), "--sequence",
+                        // As the server lifts a stream by default.
+                        "--defer-periodic-search"},
                        120s, &out),
             0)
       << out;

@@ -7,6 +7,7 @@
 #include <optional>
 #include <random>
 #include <sstream>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -374,6 +375,74 @@ TEST(SequenceLifterTest, LiftsAStreamBitForBitAsTheLifterAloneAndForgetsOldJoint
       }
     }
     EXPECT_GT(tracked, static_cast<int>(s.joints.size()) / 2);
+  }
+}
+
+TEST(SequenceLifterTest, ADeferredPeriodicSearchChangesOnlyItsOwnFramesAnswer) {
+  // LiftOptions::defer_periodic_search: the frame due for the periodic
+  // search is answered by tracking, and its search runs later (here on
+  // another thread, or not at all, or at the same time as the next Lift()).
+  // Every other frame must be lifted bit for bit as without deferral,
+  // whichever way the search was run, across a profile swap too.
+  LiftOptions deferred;
+  deferred.defer_periodic_search = true;
+  for (Handedness hand : {Handedness::kRight, Handedness::kLeft}) {
+    const SynthSequence s = Sequence(41, hand, SynthCamera::kEgocentric, 150);
+    const SynthSequence next = Sequence(42, hand, SynthCamera::kEgocentric, 1);
+    SequenceLifter inline_search(MakeLifter(s.profile));
+    SequenceLifter deferring(MakeLifter(s.profile, deferred));
+    std::mt19937 rng(9);
+    int due = 0, swapped_at = -1;
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask, 1.0, &rng);
+      auto expected = inline_search.Lift(k, s.camera);
+      auto r = deferring.Lift(k, s.camera);
+      ASSERT_TRUE(expected.ok() && r.ok()) << "frame " << n;
+      ExpectCompliant(swapped_at >= 0 ? next.profile : s.profile, *r);
+      const std::shared_ptr<PendingSearch> pending = deferring.pending_search();
+      if (pending != nullptr) {
+        // Its own frame: tracked here, searched without deferral.
+        ++due;
+        EXPECT_NE(r->flags & kTracked, 0u) << "frame " << n;
+        EXPECT_EQ(expected->flags & kTracked, 0u) << "frame " << n;
+        switch (due % 3) {
+          case 0:
+            std::thread([pending] { pending->Run(); }).join();
+            EXPECT_TRUE(pending->done());
+            break;
+          case 1:
+            break;  // left to the next Lift()
+          case 2: {
+            // Running while the next Lift() needs it: that Lift() must not
+            // wait for it, nor differ.
+            std::thread t([pending] { pending->Run(); });
+            auto e2 = inline_search.Lift(k, s.camera);
+            auto r2 = deferring.Lift(k, s.camera);
+            t.join();
+            ASSERT_TRUE(e2.ok() && r2.ok());
+            for (int j = 0; j < kNumJoints; ++j) {
+              EXPECT_EQ(r2->joints[j], e2->joints[j]) << "frame " << n << " again, joint " << j;
+            }
+            break;
+          }
+        }
+        if (swapped_at < 0 && due == 1) {
+          // A profile swap with a search pending (as after calibration).
+          swapped_at = static_cast<int>(n);
+          inline_search.SetLifter(MakeLifter(next.profile));
+          deferring.SetLifter(MakeLifter(next.profile, deferred));
+          EXPECT_EQ(deferring.pending_search(), nullptr);
+        }
+        continue;
+      }
+      EXPECT_EQ(r->flags, expected->flags) << "frame " << n;
+      EXPECT_EQ(r->iterations, expected->iterations) << "frame " << n;
+      for (int j = 0; j < kNumJoints; ++j) {
+        EXPECT_EQ(r->joints[j], expected->joints[j]) << "frame " << n << " joint " << j;
+      }
+    }
+    EXPECT_GE(due, 4);
+    EXPECT_GE(swapped_at, 0);
   }
 }
 

@@ -2,6 +2,7 @@
 // an ephemeral 127.0.0.1 port, real core lifting, synthetic hands.
 #include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <random>
 #include <thread>
 
@@ -11,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "server/convert.h"
+#include "server/metrics.h"
 #include "server_test_util.h"
 
 namespace handlift::server::testing {
@@ -359,6 +361,77 @@ TEST_P(LiftModeTest, NewestFrameWinsUnderAFloodingClient) {
   ASSERT_TRUE(GetSession(stub(), open, &info).ok());
   EXPECT_EQ(info.frames_received(), 100u);
   EXPECT_EQ(info.frames_dropped() + info.frames_lifted(), 100u);
+}
+
+// A counter's value in the server's /metrics text (0 if absent).
+double CounterValue(const Metrics& metrics, const std::string& name) {
+  const std::string text = metrics.Render();
+  for (size_t at = text.find(name); at != std::string::npos; at = text.find(name, at + 1)) {
+    if ((at == 0 || text[at - 1] == '\n') && text.compare(at + name.size(), 1, " ") == 0) {
+      return std::strtod(text.c_str() + at + name.size() + 1, nullptr);
+    }
+  }
+  return 0;
+}
+
+TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
+  // --defer-periodic-search: a frame due for the periodic search is answered
+  // by tracking and its search runs after the reply, on the idle-priority
+  // search pool. Against a server that searches inline, the same stream
+  // must get the same answers but for those frames, bit for bit.
+  SynthInput in = MakeSynthInput(43, 100);
+  std::vector<v1::PoseOut> replies[2];
+  double searches_deferred[2] = {0, 0}, ran_idle[2] = {0, 0};
+  for (int deferred = 0; deferred < 2; ++deferred) {
+    ServerOptions options = TestOptions();
+    options.lift_options.defer_periodic_search = deferred == 1;
+    std::unique_ptr<TestServer> ts = StartTestServer(options);
+    ASSERT_NE(ts, nullptr);
+    v1::OpenSessionResponse open = MustOpen(ts->stub.get(), OpenRequest(in));
+    StreamClient stream(ts->stub.get(), open.session_id(), open.resume_token());
+    Metrics& metrics = ts->server->metrics();
+    for (size_t n = 0; n < in.frames.size(); ++n) {
+      ASSERT_TRUE(stream.Write(in.frames[n]));
+      ASSERT_TRUE(stream.WaitForCount(n + 1)) << "frame " << n;
+      // Each deferred search runs on the pool before the next frame comes
+      // (the machine has idle CPU between frames), not on that frame.
+      const absl::Time give_up = absl::Now() + absl::Seconds(10);
+      while (CounterValue(metrics, "handlift_deferred_searches_ran_idle_total") <
+                 CounterValue(metrics, "handlift_searches_deferred_total") &&
+             absl::Now() < give_up) {
+        absl::SleepFor(absl::Milliseconds(1));
+      }
+    }
+    stream.WritesDone();
+    ASSERT_TRUE(stream.Finish().ok());
+    replies[deferred] = stream.replies();
+    ASSERT_EQ(replies[deferred].size(), in.frames.size());
+    searches_deferred[deferred] = CounterValue(metrics, "handlift_searches_deferred_total");
+    ran_idle[deferred] = CounterValue(metrics, "handlift_deferred_searches_ran_idle_total");
+  }
+  EXPECT_EQ(searches_deferred[0], 0);
+  EXPECT_EQ(searches_deferred[1], 3);
+  EXPECT_EQ(ran_idle[1], 3);
+  int due = 0;
+  for (size_t n = 0; n < in.frames.size(); ++n) {
+    const v1::Pose& inline_pose = replies[0][n].pose();
+    const v1::Pose& deferred_pose = replies[1][n].pose();
+    ASSERT_EQ(deferred_pose.joints_size(), kNumJoints) << "frame " << n;
+    const bool inline_tracked = (inline_pose.flags() & v1::POSE_FLAG_TRACKED) != 0;
+    const bool deferred_tracked = (deferred_pose.flags() & v1::POSE_FLAG_TRACKED) != 0;
+    if (deferred_tracked && !inline_tracked) {
+      ++due;  // a due frame: searched inline, tracked when deferred
+      continue;
+    }
+    EXPECT_EQ(deferred_pose.flags(), inline_pose.flags()) << "frame " << n;
+    for (int j = 0; j < kNumJoints; ++j) {
+      EXPECT_EQ(deferred_pose.joints(j).x(), inline_pose.joints(j).x()) << "frame " << n;
+      EXPECT_EQ(deferred_pose.joints(j).y(), inline_pose.joints(j).y()) << "frame " << n;
+      EXPECT_EQ(deferred_pose.joints(j).z(), inline_pose.joints(j).z()) << "frame " << n;
+    }
+  }
+  // Frames 29, 59 and 89 (track_search_every 30).
+  EXPECT_EQ(due, 3);
 }
 
 TEST_F(ServiceTest, MalformedFramesGetPreciseStatusesAndTheStreamLivesOn) {

@@ -52,6 +52,24 @@ TEST(WorkerPoolTest, RunsTasksInOrderThenStops) {
   EXPECT_FALSE(pool.Post([] {}));
 }
 
+TEST(WorkerPoolTest, TryPostRunsTasksLikePostAndRefusesAfterShutdown) {
+  WorkerPool pool("try", 1);
+  std::vector<int> order;
+  absl::Notification done;
+  // One thread, so the tasks run in the order they were taken; a TryPost
+  // that finds the lock held (the thread picking up a task) is refused, and
+  // is retried here as a caller with another way to run it would not.
+  for (int i = 0; i < 50; ++i) {
+    while (!pool.TryPost([&order, i] { order.push_back(i); })) std::this_thread::yield();
+  }
+  while (!pool.TryPost([&done] { done.Notify(); })) std::this_thread::yield();
+  done.WaitForNotification();
+  pool.Shutdown();
+  ASSERT_EQ(order.size(), 50u);
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(order[static_cast<size_t>(i)], i);
+  EXPECT_FALSE(pool.TryPost([] {}));
+}
+
 TEST(WorkerPoolTest, DefaultThreadsKeepTheProcessPriority) {
   WorkerPool pool("normal", 1);
   const ThreadPolicy p = PolicyOnPool(&pool);

@@ -165,6 +165,13 @@ TEST_F(Cli, UsageErrorsExitTwoAndSayWhy) {
       {{"eval", "--dataset", "d", "--method", "magic"},
        "--method must be fast or ceres, got 'magic'"},
       {{"eval", "--dataset", "d", "--no-track"}, "--no-track needs --sequence"},
+      {{"lift", "--camera", "c", "--input", "i", "--output", "o", "--hand", "right",
+        "--defer-periodic-search"},
+       "--defer-periodic-search needs --sequence"},
+      {{"eval", "--dataset", "d", "--defer-periodic-search"},
+       "--defer-periodic-search needs --sequence, tracking and --method fast"},
+      {{"eval", "--dataset", "d", "--sequence", "--no-track", "--defer-periodic-search"},
+       "--defer-periodic-search needs --sequence, tracking and --method fast"},
   };
   for (const Case& c : cases) {
     const Result r = Run(c.args);

@@ -99,10 +99,12 @@ class CeresMethod : public EvalMethod {
 absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view name,
                                                            const HandProfile& profile,
                                                            const CameraIntrinsics& camera,
-                                                           bool sequence, bool track) {
+                                                           bool sequence, bool track,
+                                                           bool defer_periodic_search) {
   if (name == "fast") {
     LiftOptions options;
     options.track = track;
+    options.defer_periodic_search = defer_periodic_search;
     absl::StatusOr<Lifter> lifter =
         Lifter::Create(std::make_shared<const HandProfile>(profile), options);
     if (!lifter.ok()) return lifter.status();

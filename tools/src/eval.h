@@ -64,14 +64,16 @@ class EvalMethod {
 };
 
 // The methods `--method` accepts. "fast": Fast Lifting (handlift::Lifter, or
-// SequenceLifter when `sequence`, tracking unless `track` is false). "ceres": the classical
+// SequenceLifter when `sequence`, tracking unless `track` is false, deferring the periodic search
+// when `defer_periodic_search`: LiftOptions). "ceres": the classical
 // reference lifter (handlift::CeresLifter, tools/ceres; warm-started in sequence mode). New methods
 // are added here and to kEvalMethods.
 inline const std::vector<std::string> kEvalMethods = {"fast", "ceres"};
 absl::StatusOr<std::unique_ptr<EvalMethod>> MakeEvalMethod(absl::string_view name,
                                                            const HandProfile& profile,
                                                            const CameraIntrinsics& camera,
-                                                           bool sequence, bool track = true);
+                                                           bool sequence, bool track = true,
+                                                           bool defer_periodic_search = false);
 
 // One curve of a plot.
 struct NamedCurve {

@@ -26,7 +26,7 @@ namespace {
 constexpr char kUsage[] =
     R"(usage: handlift eval --dataset DIR [--hand right|left] [--sigma 0,3,5] [--joints fl11|all]
                      [--profile P.json | --calibrate gt|2d|2d-fl11] [--method fast|ceres]
-                     [--sequence [--no-track]]
+                     [--sequence [--no-track | --defer-periodic-search]]
                      [--frames N] [--seed S] [--out-dir D]
 
 The paper's protocol on DIR (joints3d.csv + camera.json): projects the ground
@@ -52,6 +52,9 @@ ground-truth root ("aligned") and as is ("unaligned").
                      tracked from the previous one, searched when tracking does
                      not fit and every 30th frame (default: every frame alone)
   --no-track         with --sequence: search every frame, warm-started
+  --defer-periodic-search  with --sequence: as the server with the same flag,
+                     the frame due for the periodic search is answered by
+                     tracking, and its search is run before the next frame
   --frames N         use the first N frames only
   --seed S           noise seed (default 1): same seed, same numbers
   --out-dir D        where pck.csv, summary.csv and pck.svg go (default
@@ -84,6 +87,7 @@ int Run(const std::vector<std::string>& args) {
                                                        {"method"},
                                                        {"sequence", false},
                                                        {"no-track", false},
+                                                       {"defer-periodic-search", false},
                                                        {"frames"},
                                                        {"seed"},
                                                        {"out-dir"}},
@@ -110,6 +114,11 @@ int Run(const std::vector<std::string>& args) {
   const bool sequence = flags->Has("sequence");
   const bool track = !flags->Has("no-track");
   if (!track && !sequence) return UsageError(kCommand, "--no-track needs --sequence");
+  const bool defer_periodic_search = flags->Has("defer-periodic-search");
+  if (defer_periodic_search && (!sequence || !track || *method != "fast")) {
+    return UsageError(kCommand,
+                      "--defer-periodic-search needs --sequence, tracking and --method fast");
+  }
   const std::filesystem::path dir(*dataset);
   const std::string gt_path = (dir / "joints3d.csv").string();
   const std::string camera_path = (dir / "camera.json").string();
@@ -180,8 +189,11 @@ int Run(const std::vector<std::string>& args) {
   std::printf("handlift eval: %s, %zu frames, %s hand, method %s, %s\nprofile: %s\n",
               dataset->c_str(), n, std::string(HandednessName(*hand)).c_str(), method->c_str(),
               !sequence ? "every frame alone"
-              : track   ? "sequence (tracking, search on misfit and every 30th frame)"
-                        : "sequence (every frame searched, warm-started)",
+              : defer_periodic_search
+                  ? "sequence (tracking, search on misfit; every 30th frame's search deferred "
+                    "to the next frame)"
+              : track ? "sequence (tracking, search on misfit and every 30th frame)"
+                      : "sequence (every frame searched, warm-started)",
               profile_note.c_str());
   if (!calibrate_2d) std::fputs(DescribeProfile(profile).c_str(), stdout);
 
@@ -230,7 +242,7 @@ int Run(const std::vector<std::string>& args) {
       }
       const HandProfile& row_profile = sigma_profile;
       absl::StatusOr<std::unique_ptr<EvalMethod>> m =
-          MakeEvalMethod(*method, row_profile, *camera, sequence, track);
+          MakeEvalMethod(*method, row_profile, *camera, sequence, track, defer_periodic_search);
       if (!m.ok()) return DataError(kCommand, m.status());
       Progress progress(absl::StrFormat("eval sigma %g %s", sigma, joints),
                         static_cast<int64_t>(n));

@@ -19,7 +19,8 @@ namespace {
 
 constexpr char kUsage[] =
     R"(usage: handlift lift --camera CAM.json --input IN.csv --output OUT.csv --hand right|left
-                     [--profile P.json] [--sequence] [--threads N] [--strict]
+                     [--profile P.json] [--sequence [--defer-periodic-search]]
+                     [--threads N] [--strict]
 
 Lifts 2D hand keypoints (pixels) to skeleton-compliant 3D joints (Fast Lifting).
   --camera CAM.json  intrinsics {"fx","fy","cx","cy","width","height"} (pixels)
@@ -31,6 +32,9 @@ Lifts 2D hand keypoints (pixels) to skeleton-compliant 3D joints (Fast Lifting).
   --profile P.json   the user's hand profile (default: the default adult hand)
   --sequence         lift in frame order, each frame warm-started from the previous
                      one, which also resolves ambiguous frames
+  --defer-periodic-search  with --sequence: as handlift-server lifts a stream
+                     (its default): the frame due for the periodic search is
+                     answered by tracking, its search run before the next frame
   --threads N        lift frames in parallel on N threads (default 1; per-frame
                      mode only)
   --strict           a frame that cannot be lifted is an error: exit 1, no output
@@ -59,6 +63,7 @@ int Run(const std::vector<std::string>& args) {
                                                        {"profile"},
                                                        {"threads"},
                                                        {"sequence", false},
+                                                       {"defer-periodic-search", false},
                                                        {"strict", false}},
                                                       &exit_code);
   if (!flags) return exit_code;
@@ -73,6 +78,10 @@ int Run(const std::vector<std::string>& args) {
   }
   const bool sequence = flags->Has("sequence");
   const bool strict = flags->Has("strict");
+  const bool defer_periodic_search = flags->Has("defer-periodic-search");
+  if (defer_periodic_search && !sequence) {
+    return UsageError(kCommand, "--defer-periodic-search needs --sequence");
+  }
   if (sequence && *threads > 1) {
     return UsageError(kCommand, "--sequence lifts frames in order; it cannot use --threads > 1");
   }
@@ -89,7 +98,10 @@ int Run(const std::vector<std::string>& args) {
   if (!frames.ok()) return DataError(kCommand, frames.status());
   const double read_s = Since(t_read);
 
-  absl::StatusOr<Lifter> lifter = Lifter::Create(std::make_shared<const HandProfile>(*profile));
+  LiftOptions lift_options;
+  lift_options.defer_periodic_search = defer_periodic_search;
+  absl::StatusOr<Lifter> lifter =
+      Lifter::Create(std::make_shared<const HandProfile>(*profile), lift_options);
   if (!lifter.ok()) {
     return DataError(
         kCommand, absl::InvalidArgumentError(absl::StrCat(

@@ -4,6 +4,7 @@
 #define HANDLIFT_CORE_LIFTER_H_
 
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -149,6 +150,17 @@ struct LiftOptions {
   // leave the flag clear, and the searched ones (at least one in
   // track_search_every) set it.
   bool track_tests_palm_flip = false;
+  // SequenceLifter: a frame due for the periodic search (track_search_every)
+  // is tracked like the others, and its search is left pending
+  // (SequenceLifter::pending_search()) for the caller to run on another
+  // thread; the next Lift() adopts its result, or runs it first if it has
+  // not run. Only that frame's answer changes (the tracked pose instead of
+  // the searched one): every later frame is lifted bit for bit as without
+  // deferral. The server runs the pending search at idle priority, so that
+  // the ~4x longer lift does not hold up the frame's reply, nor the frames
+  // queued behind it. A due frame that does not track is searched at once,
+  // as without deferral.
+  bool defer_periodic_search = false;
   FingerTableOptions tables;
 };
 
@@ -171,6 +183,8 @@ struct LiftResult {
 
 // Lifts single frames. Immutable after Create(); Lift() is const and
 // thread-safe.
+class PendingSearch;
+
 class Lifter {
  public:
   // Validates the profile and builds (or fetches cached) lookup tables.
@@ -205,6 +219,7 @@ class Lifter {
 
  private:
   friend class SequenceLifter;
+  friend class PendingSearch;
   // Tracks when stream_noise_px >= 0, else searches. `previous_joints`, if
   // given, must be ForwardKinematics of `previous` under this lifter's
   // profile in the right-hand model frame (what `model_joints` received for
@@ -227,32 +242,80 @@ class Lifter {
   LiftOptions options_;
 };
 
+// A periodic full search that a SequenceLifter left for another thread
+// (LiftOptions::defer_periodic_search). Holds its own copy of everything it
+// needs: safe to run while the SequenceLifter goes on.
+class PendingSearch {
+ public:
+  PendingSearch(Lifter lifter, const Keypoints2D& keypoints, const CameraIntrinsics& camera,
+                const HandPose& previous)
+      : lifter_(std::move(lifter)), keypoints_(keypoints), camera_(camera), previous_(previous) {}
+  // Runs the search unless it has already started (on any thread); true if
+  // this call ran it. Thread-safe; never blocks on another thread.
+  bool Run();
+  // Whether Run() has finished.
+  bool done() const { return state_.load(std::memory_order_acquire) == kDone; }
+
+ private:
+  friend class SequenceLifter;
+  enum State { kQueued, kRunning, kDone };
+  struct Outcome {
+    absl::StatusOr<LiftResult> result = absl::UnknownError("not run");
+    Joints3 joints;  // model frame, as LiftFrame's model_joints
+  };
+  Outcome Compute() const;
+  // The outcome: Run()'s when it has finished, else computed here.
+  Outcome Resolve();
+
+  const Lifter lifter_;
+  const Keypoints2D keypoints_;
+  const CameraIntrinsics camera_;
+  const HandPose previous_;
+  std::atomic<int> state_{kQueued};
+  Outcome outcome_;  // written by the thread that moved state_ to kRunning
+};
+
 // Lifts a stream: tracks every frame from the previous result
 // (LiftOptions::track, track_search_every) or warm-starts the full search
 // from it, and uses it to resolve ambiguities. Not thread-safe (one per
-// stream); cheap to copy.
+// stream); cheap to copy (a copy shares the pending search, if any).
 class SequenceLifter {
  public:
   explicit SequenceLifter(Lifter lifter) : lifter_(std::move(lifter)) {}
   absl::StatusOr<LiftResult> Lift(const Keypoints2D& keypoints,
                                   const CameraIntrinsics& camera);
-  // Forgets the previous frame (e.g. after the hand left the view).
+  // The periodic search the last Lift() left pending
+  // (LiftOptions::defer_periodic_search), for the caller to Run() on
+  // another thread before the next Lift(); null if none. Running it is
+  // optional: the next Lift() runs it itself if it has not finished.
+  const std::shared_ptr<PendingSearch>& pending_search() const { return pending_; }
+  // Forgets the previous frame (e.g. after the hand left the view), and any
+  // pending search.
   void Reset() {
     previous_.reset();
     previous_joints_.reset();
+    pending_.reset();
     tracked_in_a_row_ = 0;
     searched_noise_px_ = 0;
   }
   // Swaps the profile (e.g. after calibration) keeping the stream state
-  // (the previous pose; its joints under the old profile are dropped).
+  // (the previous pose; its joints under the old profile are dropped). A
+  // pending search is adopted first, as it would have been under the old
+  // profile.
   void SetLifter(Lifter lifter) {
+    AdoptPendingSearch();
     lifter_ = std::move(lifter);
     previous_joints_.reset();
   }
   const Lifter& lifter() const { return lifter_; }
 
  private:
+  // Takes the pending search's outcome as the stream state, as if its
+  // frame had been searched.
+  void AdoptPendingSearch();
+
   Lifter lifter_;
+  std::shared_ptr<PendingSearch> pending_;
   std::optional<HandPose> previous_;
   // previous_'s joints under lifter_'s profile, right-hand model frame: a
   // tracked frame starts from them (Lifter::LiftFrame).
