@@ -10,7 +10,9 @@
 // one is in flight waits in a slot of depth one, and a newer one replaces it
 // (a drop, counted and reported); the waiting frame is lifted on the pool.
 // Calibration frames are fed to the calibrator, and Solve() runs, on the
-// low-priority calibration pool, one task per session at a time. Every
+// low-priority calibration pool, one task per session at a time. A periodic
+// search the lifter deferred (LiftOptions::defer_periodic_search) is posted
+// after the reply to the nice-19 search pool, when there is one. Every
 // public method is thread-safe.
 #ifndef HANDLIFT_SERVER_SESSION_H_
 #define HANDLIFT_SERVER_SESSION_H_

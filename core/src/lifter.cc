@@ -1443,6 +1443,10 @@ void SequenceLifter::AdoptPendingSearch() {
   previous_joints_ = o.joints;
   tracked_in_a_row_ = 0;
   searched_noise_px_ = o.result->noise_px;
+  // The periodic search is where a tracked stream learns of a palm flip
+  // (LiftOptions::track_tests_palm_flip off): its frame was answered before
+  // it ran, so the next frame reports it.
+  carried_flags_ = o.result->flags & kPalmFlipAmbiguous;
 }
 
 absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
@@ -1464,6 +1468,10 @@ absl::StatusOr<LiftResult> SequenceLifter::Lift(const Keypoints2D& keypoints,
     if (defer && (r->flags & kTracked) != 0) {
       pending_ = std::make_shared<PendingSearch>(lifter_, keypoints, camera, *previous_);
     }
+    if (carried_flags_ != 0 && (r->flags & kTracked) != 0) {
+      r->flags |= carried_flags_ | kResolvedFromPrevious;
+    }
+    carried_flags_ = 0;
     previous_ = r->pose;
     previous_joints_ = joints;
     if ((r->flags & kTracked) != 0) {

@@ -393,6 +393,14 @@ TEST(SequenceLifterTest, ADeferredPeriodicSearchChangesOnlyItsOwnFramesAnswer) {
     SequenceLifter deferring(MakeLifter(s.profile, deferred));
     std::mt19937 rng(9);
     int due = 0, swapped_at = -1;
+    // The adopted search's palm flip, reported on the next tracked frame.
+    uint32_t carry = 0;
+    auto expected_flags = [&carry](const LiftResult& deferred_result, uint32_t inline_flags) {
+      const uint32_t carried =
+          (deferred_result.flags & kTracked) != 0 && carry != 0 ? carry | kResolvedFromPrevious : 0;
+      carry = 0;
+      return inline_flags | carried;
+    };
     for (size_t n = 0; n < s.joints.size(); ++n) {
       const Keypoints2D k = Project(s.camera, s.joints[n], kAllJointsMask, 1.0, &rng);
       auto expected = inline_search.Lift(k, s.camera);
@@ -405,6 +413,7 @@ TEST(SequenceLifterTest, ADeferredPeriodicSearchChangesOnlyItsOwnFramesAnswer) {
         ++due;
         EXPECT_NE(r->flags & kTracked, 0u) << "frame " << n;
         EXPECT_EQ(expected->flags & kTracked, 0u) << "frame " << n;
+        carry = expected->flags & kPalmFlipAmbiguous;
         switch (due % 3) {
           case 0:
             std::thread([pending] { pending->Run(); }).join();
@@ -420,6 +429,7 @@ TEST(SequenceLifterTest, ADeferredPeriodicSearchChangesOnlyItsOwnFramesAnswer) {
             auto r2 = deferring.Lift(k, s.camera);
             t.join();
             ASSERT_TRUE(e2.ok() && r2.ok());
+            EXPECT_EQ(r2->flags, expected_flags(*r2, e2->flags)) << "frame " << n << " again";
             for (int j = 0; j < kNumJoints; ++j) {
               EXPECT_EQ(r2->joints[j], e2->joints[j]) << "frame " << n << " again, joint " << j;
             }
@@ -435,7 +445,7 @@ TEST(SequenceLifterTest, ADeferredPeriodicSearchChangesOnlyItsOwnFramesAnswer) {
         }
         continue;
       }
-      EXPECT_EQ(r->flags, expected->flags) << "frame " << n;
+      EXPECT_EQ(r->flags, expected_flags(*r, expected->flags)) << "frame " << n;
       EXPECT_EQ(r->iterations, expected->iterations) << "frame " << n;
       for (int j = 0; j < kNumJoints; ++j) {
         EXPECT_EQ(r->joints[j], expected->joints[j]) << "frame " << n << " joint " << j;
@@ -611,6 +621,44 @@ TEST(LifterTest, TrackedFramesFlagThePalmFlipAsTheSearchDoesWhenAsked) {
     // Off by default: the flag is the search's alone.
     EXPECT_EQ(c.flagged_by_default, 0);
   }
+}
+
+TEST(SequenceLifterTest, ADeferredSearchsPalmFlipIsReportedOnTheNextFrame) {
+  // Tracked frames do not test the palm flip by default; the periodic
+  // search does. Deferred, the search runs after its own frame was
+  // answered, so the frame after it reports what it found.
+  LiftOptions inline_options, deferred;
+  inline_options.track_search_every = deferred.track_search_every = 4;
+  deferred.defer_periodic_search = true;
+  int due = 0, flagged = 0;
+  std::mt19937 rng(5);
+  for (uint64_t seed : {41, 42, 43, 44}) {
+    const SynthSequence s = Sequence(seed, Handedness::kRight, SynthCamera::kFrontal, 40);
+    SequenceLifter inline_search(MakeLifter(s.profile, inline_options));
+    SequenceLifter deferring(MakeLifter(s.profile, deferred));
+    uint32_t searched_flip = 0;
+    bool after_due = false;
+    for (size_t n = 0; n < s.joints.size(); ++n) {
+      const Joints3 j = FacingTheCamera(s.joints[n], 3 * std::numbers::pi / 180, 0.6);
+      const Keypoints2D k = Project(s.camera, j, RequiredJointsMask(), 1.0, &rng);
+      auto expected = inline_search.Lift(k, s.camera);
+      auto r = deferring.Lift(k, s.camera);
+      ASSERT_TRUE(expected.ok() && r.ok()) << "seed " << seed << " frame " << n;
+      if (after_due && (r->flags & kTracked) != 0) {
+        EXPECT_EQ(r->flags & kPalmFlipAmbiguous, searched_flip)
+            << "seed " << seed << " frame " << n;
+        flagged += searched_flip != 0;
+      }
+      after_due = deferring.pending_search() != nullptr;
+      if (after_due) {
+        ++due;
+        searched_flip = expected->flags & kPalmFlipAmbiguous;
+        EXPECT_EQ(r->flags & kPalmFlipAmbiguous, 0u) << "seed " << seed << " frame " << n;
+      }
+    }
+  }
+  EXPECT_GE(due, 20);
+  EXPECT_GT(flagged, 0);
 }
 
 TEST(LifterTest, BadTrackingOptionsAreRefusedByName) {

@@ -47,6 +47,9 @@ TEST(ConfigTest, DefaultsFlagsAndEnvironment) {
   EXPECT_EQ(Parse({"--track-search-every=5"})->options.lift_options.track_search_every, 5);
   EXPECT_FALSE(Parse({})->options.lift_options.track_tests_palm_flip);
   EXPECT_TRUE(Parse({"--track-palm-flip"})->options.lift_options.track_tests_palm_flip);
+  EXPECT_TRUE(d->options.lift_options.defer_periodic_search);
+  EXPECT_FALSE(
+      Parse({"--defer-periodic-search=false"})->options.lift_options.defer_periodic_search);
   EXPECT_EQ(d->options.calibration_nice, 10);
   EXPECT_EQ(Parse({"--calibration-nice=0"})->options.calibration_nice, 0);
   EXPECT_FALSE(d->options.calibration_idle);

@@ -413,6 +413,7 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
   EXPECT_EQ(searches_deferred[1], 3);
   EXPECT_EQ(ran_idle[1], 3);
   int due = 0;
+  uint32_t carry = 0;  // a due frame's palm flip, reported on the next frame
   for (size_t n = 0; n < in.frames.size(); ++n) {
     const v1::Pose& inline_pose = replies[0][n].pose();
     const v1::Pose& deferred_pose = replies[1][n].pose();
@@ -421,9 +422,13 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
     const bool deferred_tracked = (deferred_pose.flags() & v1::POSE_FLAG_TRACKED) != 0;
     if (deferred_tracked && !inline_tracked) {
       ++due;  // a due frame: searched inline, tracked when deferred
+      carry = inline_pose.flags() & v1::POSE_FLAG_PALM_FLIP_AMBIGUOUS;
       continue;
     }
-    EXPECT_EQ(deferred_pose.flags(), inline_pose.flags()) << "frame " << n;
+    const uint32_t carried =
+        deferred_tracked && carry != 0 ? carry | v1::POSE_FLAG_RESOLVED_FROM_PREVIOUS : 0;
+    carry = 0;
+    EXPECT_EQ(deferred_pose.flags(), inline_pose.flags() | carried) << "frame " << n;
     for (int j = 0; j < kNumJoints; ++j) {
       EXPECT_EQ(deferred_pose.joints(j).x(), inline_pose.joints(j).x()) << "frame " << n;
       EXPECT_EQ(deferred_pose.joints(j).y(), inline_pose.joints(j).y()) << "frame " << n;

@@ -156,8 +156,10 @@ struct LiftOptions {
   // thread; the next Lift() adopts its result, or runs it first if it has
   // not run. Only that frame's answer changes (the tracked pose instead of
   // the searched one): every later frame is lifted bit for bit as without
-  // deferral. The server runs the pending search at idle priority, so that
-  // the ~4x longer lift does not hold up the frame's reply, nor the frames
+  // deferral, except that the next frame carries the search's
+  // kPalmFlipAmbiguous (with kResolvedFromPrevious) when it is tracked.
+  // The server runs the pending search at nice 19 after the reply, so that
+  // the ~4x longer lift holds up neither the frame's reply nor the frames
   // queued behind it. A due frame that does not track is searched at once,
   // as without deferral.
   bool defer_periodic_search = false;
@@ -295,6 +297,7 @@ class SequenceLifter {
     previous_.reset();
     previous_joints_.reset();
     pending_.reset();
+    carried_flags_ = 0;
     tracked_in_a_row_ = 0;
     searched_noise_px_ = 0;
   }
@@ -316,6 +319,8 @@ class SequenceLifter {
 
   Lifter lifter_;
   std::shared_ptr<PendingSearch> pending_;
+  // The adopted search's kPalmFlipAmbiguous, for the next tracked frame.
+  uint32_t carried_flags_ = 0;
   std::optional<HandPose> previous_;
   // previous_'s joints under lifter_'s profile, right-hand model frame: a
   // tracked frame starts from them (Lifter::LiftFrame).
