@@ -66,7 +66,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
       [metrics = s.metrics_.get()] { metrics->CalibrationPromoted(); });
   s.control_pool_ = std::make_unique<WorkerPool>("control", std::max(1, options.control_workers));
   if (options.lift_options.defer_periodic_search) {
-    // The deferred periodic searches (~40 us each, one per session every
+    // The deferred periodic searches (~36 us each, lift_bench track:0, one per session every
     // track_search_every frames) yield to frames: at nice 19 a waking frame
     // thread preempts them at once. Not SCHED_IDLE: a thread preempted
     // inside a lock the frames share (malloc's, say) waits for its share of

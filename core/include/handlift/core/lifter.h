@@ -159,7 +159,7 @@ struct LiftOptions {
   // deferral, except that the next frame carries the search's
   // kPalmFlipAmbiguous (with kResolvedFromPrevious) when it is tracked.
   // The server runs the pending search at nice 19 after the reply, so that
-  // the ~4x longer lift holds up neither the frame's reply nor the frames
+  // the ~5x longer lift holds up neither the frame's reply nor the frames
   // queued behind it. A due frame that does not track is searched at once,
   // as without deferral.
   bool defer_periodic_search = false;
