@@ -65,7 +65,7 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        &o->lift_options.track_search_every},
       {"defer-periodic-search", Kind::kBool,
        "answer a frame due for the periodic search (--track-search-every) by tracking, and run "
-       "its search after the reply, at idle priority; later frames are lifted as without",
+       "its search after the reply, at nice 19; later frames are lifted as without",
        &o->lift_options.defer_periodic_search},
       {"track-palm-flip", Kind::kBool,
        "tracked frames also test the palm's mirror pose, so kPalmFlipAmbiguous is set on them "

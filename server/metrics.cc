@@ -91,13 +91,13 @@ Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
   searches_deferred_ = &BuildCounter()
                             .Name("handlift_searches_deferred_total")
                             .Help(
-                                "Periodic searches left to the idle-priority search pool "
+                                "Periodic searches deferred to after their frame's reply "
                                 "(--defer-periodic-search)")
                             .Register(r)
                             .Add({});
-  deferred_searches_ran_idle_ =
+  deferred_searches_run_on_pool_ =
       &BuildCounter()
-           .Name("handlift_deferred_searches_ran_idle_total")
+           .Name("handlift_deferred_searches_run_on_pool_total")
            .Help(
                "Deferred searches the search pool ran before the session's next frame needed "
                "them")
@@ -169,7 +169,7 @@ void Metrics::Calibration(bool ok, double seconds) {
 }
 void Metrics::CalibrationPromoted() { calibration_promotions_->Increment(); }
 void Metrics::SearchDeferred() { searches_deferred_->Increment(); }
-void Metrics::DeferredSearchRanIdle() { deferred_searches_ran_idle_->Increment(); }
+void Metrics::DeferredSearchRanOnPool() { deferred_searches_run_on_pool_->Increment(); }
 void Metrics::StoreError(absl::string_view op) {
   store_errors_->Add({{"op", std::string(op)}}).Increment();
 }

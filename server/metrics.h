@@ -65,7 +65,7 @@ class Metrics {
   // the pool ran one (the rest ran on the session's next frame, or were
   // dropped with the stream state).
   void SearchDeferred();
-  void DeferredSearchRanIdle();
+  void DeferredSearchRanOnPool();
   void StoreError(absl::string_view op);
 
  private:
@@ -86,7 +86,7 @@ class Metrics {
   prometheus::Histogram* calibration_seconds_;
   prometheus::Counter* calibration_promotions_;
   prometheus::Counter* searches_deferred_;
-  prometheus::Counter* deferred_searches_ran_idle_;
+  prometheus::Counter* deferred_searches_run_on_pool_;
   prometheus::Family<prometheus::Counter>* store_errors_;
 };
 

@@ -325,7 +325,7 @@ void Session::Process(const Work& work) {
     if (std::shared_ptr<PendingSearch> search = sequence_lifter_.pending_search()) {
       env_->metrics->SearchDeferred();
       env_->search_pool->TryPost([search, metrics = env_->metrics] {
-        if (search->Run()) metrics->DeferredSearchRanIdle();
+        if (search->Run()) metrics->DeferredSearchRanOnPool();
       });
     }
   }

@@ -381,7 +381,7 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
   // must get the same answers but for those frames, bit for bit.
   SynthInput in = MakeSynthInput(43, 100);
   std::vector<v1::PoseOut> replies[2];
-  double searches_deferred[2] = {0, 0}, ran_idle[2] = {0, 0};
+  double searches_deferred[2] = {0, 0}, run_on_pool[2] = {0, 0};
   for (int deferred = 0; deferred < 2; ++deferred) {
     ServerOptions options = TestOptions();
     options.lift_options.defer_periodic_search = deferred == 1;
@@ -396,7 +396,7 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
       // Each deferred search runs on the pool before the next frame comes
       // (the machine has idle CPU between frames), not on that frame.
       const absl::Time give_up = absl::Now() + absl::Seconds(10);
-      while (CounterValue(metrics, "handlift_deferred_searches_ran_idle_total") <
+      while (CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total") <
                  CounterValue(metrics, "handlift_searches_deferred_total") &&
              absl::Now() < give_up) {
         absl::SleepFor(absl::Milliseconds(1));
@@ -407,11 +407,11 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
     replies[deferred] = stream.replies();
     ASSERT_EQ(replies[deferred].size(), in.frames.size());
     searches_deferred[deferred] = CounterValue(metrics, "handlift_searches_deferred_total");
-    ran_idle[deferred] = CounterValue(metrics, "handlift_deferred_searches_ran_idle_total");
+    run_on_pool[deferred] = CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total");
   }
   EXPECT_EQ(searches_deferred[0], 0);
   EXPECT_EQ(searches_deferred[1], 3);
-  EXPECT_EQ(ran_idle[1], 3);
+  EXPECT_EQ(run_on_pool[1], 3);
   int due = 0;
   uint32_t carry = 0;  // a due frame's palm flip, reported on the next frame
   for (size_t n = 0; n < in.frames.size(); ++n) {

@@ -183,10 +183,10 @@ struct LiftResult {
   uint32_t flags = 0;      // LiftFlag bits
 };
 
-// Lifts single frames. Immutable after Create(); Lift() is const and
-// thread-safe.
 class PendingSearch;
 
+// Lifts single frames. Immutable after Create(); Lift() is const and
+// thread-safe.
 class Lifter {
  public:
   // Validates the profile and builds (or fetches cached) lookup tables.
