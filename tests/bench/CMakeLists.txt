@@ -11,7 +11,7 @@ if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH)
 endif()
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH AND TARGET handlift-server)
   handlift_add_test(loadgen_smoke_test SOURCES loadgen_smoke_test.cc LIBS handlift_loadgen_lib
-                    absl::str_format)
+                    handlift_client_test_util absl::str_format)
   target_compile_definitions(loadgen_smoke_test PRIVATE
                              HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>"
                              HANDLIFT_LOADGEN_BINARY="$<TARGET_FILE:handlift-loadgen>")

@@ -15,7 +15,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
-#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -28,6 +27,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "client_test_util.h"
 #include "loadgen/affinity.h"
 #include "loadgen/histogram.h"
 #include "loadgen/loadgen.h"
@@ -35,16 +35,12 @@
 namespace handlift::loadgen {
 namespace {
 
-// handlift-loadgen's exit code and output (stderr too) for `args`.
-std::pair<int, std::string> RunLoadgen(const std::string& args) {
-  const std::string command = std::string(HANDLIFT_LOADGEN_BINARY) + " " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return {-1, "popen failed"};
+// handlift-loadgen's exit code (-1 past 120 s) and output (stderr too) for `args`.
+std::pair<int, std::string> RunLoadgen(std::vector<std::string> args) {
+  args.insert(args.begin(), HANDLIFT_LOADGEN_BINARY);
   std::string out;
-  char buf[4096];
-  for (size_t n; (n = fread(buf, 1, sizeof buf, pipe)) > 0;) out.append(buf, n);
-  const int status = pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+  const int code = client::testing::RunCommand(args, std::chrono::seconds(120), &out);
+  return {code, out};
 }
 
 // handlift-server as a child process; its first stdout line names the port.
@@ -519,14 +515,14 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   LoadReport no_turns = e;
   no_turns.turn_rtt_histograms.clear();
   std::ofstream(alone_json) << ReportJson(no_turns);
-  const std::string pair = "--pool-pair " + service_json + "," + echo_json;
-  const auto [code, out] = RunLoadgen(pair + " " + pair);
+  const std::string pair = service_json + "," + echo_json;
+  const auto [code, out] = RunLoadgen({"--pool-pair", pair, "--pool-pair", pair});
   EXPECT_EQ(code, 0) << out;
   const double ratio = static_cast<double>(s.rtt_histogram.Quantile(0.99)) /
                        static_cast<double>(e.rtt_histogram.Quantile(0.99));
   EXPECT_NE(out.find("pooled over 2 runs, 6 pairs of turns"), std::string::npos) << out;
   EXPECT_NE(out.find(absl::StrFormat(", x%.3f; 90%% interval x", ratio)), std::string::npos) << out;
-  const auto [refused, why] = RunLoadgen("--pool-pair " + service_json + "," + alone_json);
+  const auto [refused, why] = RunLoadgen({"--pool-pair", service_json + "," + alone_json});
   EXPECT_EQ(refused, 1) << why;
   EXPECT_NE(why.find(alone_json + ": no pairs of turns"), std::string::npos) << why;
 }
