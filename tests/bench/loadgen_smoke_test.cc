@@ -5,11 +5,7 @@
 // report is complete; also the echo baseline and the report's JSON round
 // trip.
 #include <dirent.h>
-#include <fcntl.h>
-#include <poll.h>
 #include <sched.h>
-#include <signal.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -17,6 +13,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <thread>
 #include <utility>
@@ -43,65 +40,11 @@ std::pair<int, std::string> RunLoadgen(std::vector<std::string> args) {
   return {code, out};
 }
 
-// handlift-server as a child process; its first stdout line names the port.
-class SpawnedServer {
- public:
-  explicit SpawnedServer(std::vector<std::string> extra) {
-    std::vector<std::string> args = {HANDLIFT_SERVER_BINARY, "--listen", "127.0.0.1:0",
-                                     "--metrics-listen", "", "--store", "memory",
-                                     "--log-level", "warn"};
-    args.insert(args.end(), extra.begin(), extra.end());
-    int out[2];
-    if (pipe(out) != 0) return;
-    pid_ = fork();
-    if (pid_ == 0) {
-      dup2(out[1], STDOUT_FILENO);
-      close(out[0]);
-      close(out[1]);
-      std::vector<char*> argv;
-      for (std::string& a : args) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      execv(argv[0], argv.data());
-      _exit(127);
-    }
-    close(out[1]);
-    // "listening on 127.0.0.1:PORT metrics N", within 30 s.
-    std::string text;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
-    while (text.find('\n') == std::string::npos && std::chrono::steady_clock::now() < deadline) {
-      pollfd p{out[0], POLLIN, 0};
-      if (poll(&p, 1, 200) <= 0) continue;
-      char buf[256];
-      const ssize_t n = read(out[0], buf, sizeof(buf));
-      if (n <= 0) break;
-      text.append(buf, static_cast<size_t>(n));
-    }
-    close(out[0]);
-    const std::string key = "listening on 127.0.0.1:";
-    const size_t at = text.find(key);
-    if (at != std::string::npos) port_ = std::atoi(text.c_str() + at + key.size());
-  }
-  ~SpawnedServer() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 200; ++i) {  // 20 s to drain
-      if (waitpid(pid_, nullptr, WNOHANG) == pid_) return;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-  }
-  int pid() const { return pid_; }
-  int port() const { return port_; }
-
- private:
-  pid_t pid_ = -1;
-  int port_ = 0;
-};
+using client::testing::SpawnedServer;
 
 LoadgenOptions Smoke(const SpawnedServer& s) {
   LoadgenOptions o;
-  o.target = "127.0.0.1:" + std::to_string(s.port());
+  o.target = s.target();
   o.sessions = 4;
   o.rate_hz = 30;
   o.warmup_s = 1;
@@ -117,9 +60,10 @@ LoadgenOptions Smoke(const SpawnedServer& s) {
 }
 
 TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
-  SpawnedServer server({});
-  ASSERT_GT(server.port(), 0) << "handlift-server did not report its port";
-  LoadgenOptions o = Smoke(server);
+  std::string server_error;
+  const auto server = SpawnedServer::Start({}, &server_error);
+  ASSERT_NE(server, nullptr) << server_error;
+  LoadgenOptions o = Smoke(*server);
   o.label = "service";
   o.record_frames = true;
   auto r = RunLoad(o);
@@ -256,9 +200,10 @@ TEST(LoadgenSmokeTest, OpenLoopNoErrorsAndEveryoneCalibrates) {
 }
 
 TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
-  SpawnedServer echo({"--echo"});
-  ASSERT_GT(echo.port(), 0);
-  LoadgenOptions o = Smoke(echo);
+  std::string echo_error;
+  const auto echo = SpawnedServer::Start({"--echo"}, &echo_error);
+  ASSERT_NE(echo, nullptr) << echo_error;
+  LoadgenOptions o = Smoke(*echo);
   o.mode = Mode::kClosedLoop;
   o.window = 2;
   o.pollers = 2;  // streams spread over two completion queues
@@ -281,13 +226,14 @@ TEST(LoadgenSmokeTest, ClosedLoopAgainstEcho) {
 // hold the replies back, or strand the server's end of the stream. Reads
 // re-armed at once (--read-at-once) lose nothing either.
 TEST(LoadgenSmokeTest, ReadsArmedWithWritesLoseNoReply) {
-  SpawnedServer echo({"--echo"});
-  ASSERT_GT(echo.port(), 0);
+  std::string echo_error;
+  const auto echo = SpawnedServer::Start({"--echo"}, &echo_error);
+  ASSERT_NE(echo, nullptr) << echo_error;
   EXPECT_TRUE(LoadgenOptions().read_with_write);
   for (const bool with_writes : {true, false}) {
     for (const Mode mode : {Mode::kOpenLoop, Mode::kClosedLoop}) {
       SCOPED_TRACE(with_writes ? "armed with writes" : "re-armed at once");
-      LoadgenOptions o = Smoke(echo);
+      LoadgenOptions o = Smoke(*echo);
       o.mode = mode;
       o.warmup_until_calibrated = false;
       o.read_with_write = with_writes;
@@ -331,9 +277,10 @@ TEST(LoadgenSmokeTest, ConfinedToOneCpuEveryThreadRunsThereAndGetsItsCpusBack) {
   const absl::StatusOr<std::vector<int>> all = AllowedCpus();
   ASSERT_TRUE(all.ok()) << all.status();
   if (all->size() < 2) GTEST_SKIP() << "one CPU: nothing to confine to";
-  SpawnedServer echo({"--echo"});
-  ASSERT_GT(echo.port(), 0);
-  LoadgenOptions o = Smoke(echo);
+  std::string echo_error;
+  const auto echo = SpawnedServer::Start({"--echo"}, &echo_error);
+  ASSERT_NE(echo, nullptr) << echo_error;
+  LoadgenOptions o = Smoke(*echo);
   o.warmup_until_calibrated = false;
   o.host_probe_ms = 0;  // its threads pin themselves to every CPU
   o.cpus = {all->back()};
@@ -395,16 +342,18 @@ void ExpectFramesInOwnTurns(const LoadReport& r) {
 // measured time asked; both get every frame of their turns answered, the
 // service calibrates everyone, and each report names the other.
 TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
-  SpawnedServer service({});
-  SpawnedServer echo({"--echo"});
-  ASSERT_GT(service.port(), 0);
-  ASSERT_GT(echo.port(), 0);
-  LoadgenOptions o = Smoke(service);
+  std::string service_error;
+  const auto service = SpawnedServer::Start({}, &service_error);
+  std::string echo_error;
+  const auto echo = SpawnedServer::Start({"--echo"}, &echo_error);
+  ASSERT_NE(service, nullptr) << service_error;
+  ASSERT_NE(echo, nullptr) << echo_error;
+  LoadgenOptions o = Smoke(*service);
   o.label = "service";
   o.record_frames = true;
   InterleaveOptions il;
-  il.target = "127.0.0.1:" + std::to_string(echo.port());
-  il.server_pid = echo.pid();
+  il.target = "127.0.0.1:" + std::to_string(echo->port());
+  il.server_pid = echo->pid();
   il.slice_s = 1;
   il.settle_s = 0.1;
   auto reports = RunInterleaved(o, il);
@@ -531,20 +480,22 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
 // server's windows are not refilled, so nothing is sent to it then, and in
 // them it runs at full speed.
 TEST(LoadgenSmokeTest, InterleavedClosedLoopSendsOnlyInEachServersTurns) {
-  SpawnedServer first({"--echo"});
-  SpawnedServer second({"--echo"});
-  ASSERT_GT(first.port(), 0);
-  ASSERT_GT(second.port(), 0);
-  LoadgenOptions o = Smoke(first);
+  std::string first_error;
+  const auto first = SpawnedServer::Start({"--echo"}, &first_error);
+  std::string second_error;
+  const auto second = SpawnedServer::Start({"--echo"}, &second_error);
+  ASSERT_NE(first, nullptr) << first_error;
+  ASSERT_NE(second, nullptr) << second_error;
+  LoadgenOptions o = Smoke(*first);
   o.mode = Mode::kClosedLoop;
   o.window = 2;
   o.warmup_until_calibrated = false;
   o.label = "first";
   o.record_frames = true;
   InterleaveOptions il;
-  il.target = "127.0.0.1:" + std::to_string(second.port());
+  il.target = "127.0.0.1:" + std::to_string(second->port());
   il.label = "second";
-  il.server_pid = second.pid();
+  il.server_pid = second->pid();
   il.slice_s = 0.5;
   il.settle_s = 0.05;
   auto reports = RunInterleaved(o, il);

@@ -47,6 +47,7 @@ class SpawnedServer {
                                               std::string* error);
   ~SpawnedServer();
   int port() const { return port_; }
+  pid_t pid() const { return pid_; }  // for the load generator's --server-pid
   std::string target() const { return "127.0.0.1:" + std::to_string(port_); }
   // SIGTERM (graceful) or SIGKILL; waits for the exit (bounded). Returns the
   // exit status as waitpid gives it, or -1 if it had to be killed.
