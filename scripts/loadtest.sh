@@ -49,10 +49,28 @@
 #   the generator's wake-ups preempt the server on one CPU and leave it the
 #   others, as remote clients would (docs/performance.md, session 18); "all"
 #   leaves it unconfined.
+# A/B of two server configurations (not the acceptance): with
+#   LOADTEST_BASELINE_FLAGS set (even to ""), the baseline is handlift-server
+#   with those flags instead of --echo, labelled "baseline" (reports
+#   NAME-baseline.*), and no acceptance is judged; e.g.
+#   LOADTEST_BASELINE_FLAGS="--defer-periodic-search=false". LOADTEST_SERVICE_BIN
+#   and LOADTEST_BASELINE_BIN (default: the build's handlift-server) compare
+#   two builds. The p99 ratio's interval then says whether the two differ
+#   by more than the machine moves (docs/performance.md, session 27).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${HANDLIFT_BUILD_DIR:-$root/build}
 server_bin=$build/server/handlift-server
+service_bin=${LOADTEST_SERVICE_BIN:-$server_bin}
+baseline_bin=${LOADTEST_BASELINE_BIN:-$server_bin}
+if [ -n "${LOADTEST_BASELINE_FLAGS+set}" ]; then
+  base="baseline"
+  # shellcheck disable=SC2206  # a list of flags
+  base_flags=(${LOADTEST_BASELINE_FLAGS})
+else
+  base="echo"
+  base_flags=(--echo)
+fi
 loadgen_bin=$build/bench/handlift-loadgen
 scenario=all
 quick=0
@@ -75,7 +93,7 @@ while (($#)); do
 done
 case "$scenario" in open|closed|all) ;; *) echo "loadtest: --scenario open|closed|all" >&2; exit 2 ;; esac
 [[ $pairs =~ ^[1-9][0-9]*$ ]] || { echo "loadtest: --pairs must be a positive integer, got '$pairs'" >&2; exit 2; }
-for b in "$server_bin" "$loadgen_bin"; do
+for b in "$service_bin" "$baseline_bin" "$loadgen_bin"; do
   [ -x "$b" ] || { echo "loadtest: $b not built (cmake --build $build --target handlift-server handlift-loadgen)" >&2; exit 1; }
 done
 mkdir -p "$out"
@@ -131,15 +149,15 @@ stop_servers() {
 }
 trap stop_servers EXIT
 
-# start_server LOG [extra flags]: sets server_pid and server_port (the
-# servers started before it keep running until stop_servers).
+# start_server BINARY LOG [extra flags]: sets server_pid and server_port
+# (the servers started before it keep running until stop_servers).
 start_server() {
-  local log=$1; shift
+  local bin=$1 log=$2; shift 2
   if [ "${LOADTEST_DROP_CACHES:-0}" = 1 ]; then
     sync
     echo 1 >/proc/sys/vm/drop_caches || { echo "loadtest: cannot drop caches (root?)" >&2; exit 1; }
   fi
-  "$server_bin" --listen 127.0.0.1:0 --metrics-listen '' --store memory --max-sessions 1024 \
+  "$bin" --listen 127.0.0.1:0 --metrics-listen '' --store memory --max-sessions 1024 \
     --idle-timeout 120s --workers "$workers" --log-level warn "$@" >"$log" 2>&1 &
   server_pid=$!
   server_pids+=("$server_pid")
@@ -155,55 +173,56 @@ start_server() {
   exit 1
 }
 
-# run_pair NAME [loadgen flags]: echo first, then the service with the echo
-# report as its baseline.
+# run_pair NAME [loadgen flags]: the baseline (the echo) first, then the
+# service with the baseline's report as its --baseline.
 run_pair() {
   local name=$1; shift
   local echo_frames=() service_frames=()
   if [ "${LOADTEST_FRAMES:-0}" = 1 ]; then
-    echo_frames=(--frames-csv "$out/$name-echo-frames.csv")
+    echo_frames=(--frames-csv "$out/$name-$base-frames.csv")
     service_frames=(--frames-csv "$out/$name-service-frames.csv")
   fi
-  echo "== $name: echo baseline (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
-  start_server "$out/$name-echo-server.log" --echo
+  echo "== $name: $base (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
+  start_server "$baseline_bin" "$out/$name-$base-server.log" "${base_flags[@]}"
   # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
-  "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label echo \
-    --json "$out/$name-echo.json" "${cpus_flag[@]}" "${echo_frames[@]}" "$@" \
-    ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-echo.txt"
+  "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label "$base" \
+    --json "$out/$name-$base.json" "${cpus_flag[@]}" "${echo_frames[@]}" "$@" \
+    ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-$base.txt"
   stop_servers
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
-  start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
+  start_server "$service_bin" "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
   # shellcheck disable=SC2086
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
-    --baseline "$out/$name-echo.json" --json "$out/$name-service.json" "${cpus_flag[@]}" \
+    --baseline "$out/$name-$base.json" --json "$out/$name-service.json" "${cpus_flag[@]}" \
     --warmup-until-calibrated --warmup-max "$warmup_max" "${service_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} |
     tee "$out/$name-service.txt"
   stop_servers
 }
 
-# run_interleaved NAME [loadgen flags]: the echo and the service both up, one
-# generator run sending the schedule to each in turn (--interleave-target).
+# run_interleaved NAME [loadgen flags]: the baseline (the echo) and the
+# service both up, one generator run sending the schedule to each in turn
+# (--interleave-target).
 run_interleaved() {
   local name=$1; shift
   local frames=()
   if [ "${LOADTEST_FRAMES:-0}" = 1 ]; then
-    frames=(--interleave-frames-csv "$out/$name-echo-frames.csv"
+    frames=(--interleave-frames-csv "$out/$name-$base-frames.csv"
       --frames-csv "$out/$name-service-frames.csv")
   fi
-  echo "== $name: echo and service interleaved, turns of ${interleave_slice} s" \
+  echo "== $name: $base and service interleaved, turns of ${interleave_slice} s" \
     "(load average: $(cut -d' ' -f1-3 /proc/loadavg))"
-  start_server "$out/$name-echo-server.log" --echo
-  local echo_pid=$server_pid echo_port=$server_port
+  start_server "$baseline_bin" "$out/$name-$base-server.log" "${base_flags[@]}"
+  local base_pid=$server_pid base_port=$server_port
   # shellcheck disable=SC2086  # LOADTEST_SERVER_FLAGS is a list of flags
-  start_server "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
+  start_server "$service_bin" "$out/$name-service-server.log" ${LOADTEST_SERVER_FLAGS:-}
   # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label service \
-    --interleave-target "127.0.0.1:$echo_port" --interleave-server-pid "$echo_pid" \
-    --interleave-label echo --interleave-slice "$interleave_slice" \
+    --interleave-target "127.0.0.1:$base_port" --interleave-server-pid "$base_pid" \
+    --interleave-label "$base" --interleave-slice "$interleave_slice" \
     --interleave-settle "$interleave_settle" \
-    --json "$out/$name-service.json" --interleave-json "$out/$name-echo.json" "${cpus_flag[@]}" \
+    --json "$out/$name-service.json" --interleave-json "$out/$name-$base.json" "${cpus_flag[@]}" \
     --warmup-until-calibrated --warmup-max "$warmup_max" "${frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name.txt"
   stop_servers
@@ -227,25 +246,26 @@ for k in $(seq 1 "$pairs"); do
 done
 
 echo
-echo "== service / echo, same run (reports in $out)"
+echo "== service / $base, same run (reports in $out)"
 for name in $(pair_names open) $(pair_names closed); do
   f=$out/$name-service.json
   [ -f "$f" ] || continue
   [ "$scenario" = all ] || [ "$scenario" = "${name%%-*}" ] || continue
   if command -v python3 >/dev/null; then
-    python3 - "$f" "$name" <<'EOF'
+    python3 - "$f" "$name" "$base" <<'EOF'
 import json, sys
 r = json.load(open(sys.argv[1])); b = r["vs_baseline"]; lat = r["latency_ms"]["rtt"]
-e = json.load(open(sys.argv[1].replace("-service.json", "-echo.json")))
+base = sys.argv[3]
+e = json.load(open(sys.argv[1].replace("-service.json", f"-{base}.json")))
 # The echo's CPU per frame tells how fast the host ran the machine in this
 # pair: the open-loop ratio is higher when it is slow (docs/performance.md,
 # session 26).
-print(f"{sys.argv[2]:6s} errors {r['total_errors']}  frames/s {r['achieved_fps']:.0f} vs echo "
+print(f"{sys.argv[2]:6s} errors {r['total_errors']}  frames/s {r['achieved_fps']:.0f} vs {base} "
       f"{b['baseline_achieved_fps']:.0f} (x{b['throughput_ratio']:.3f})  p50 {lat['p50']:.3f} ms "
-      f"(x{b['rtt_p50_ratio']:.2f})  p99 {lat['p99']:.3f} ms vs echo {b['baseline_rtt']['p99']:.3f} "
+      f"(x{b['rtt_p50_ratio']:.2f})  p99 {lat['p99']:.3f} ms vs {base} {b['baseline_rtt']['p99']:.3f} "
       f"(x{b['rtt_p99_ratio']:.2f})  p99.9 x{b['rtt_p99_9_ratio']:.2f}  "
       f"from-schedule p99 x{b['rtt_from_schedule_p99_ratio']:.2f}  "
-      f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame (echo "
+      f"server {r['server']['cpu_us_per_frame']:.1f} us CPU/frame ({base} "
       f"{e['server']['cpu_us_per_frame']:.1f}), RSS {r['server']['rss_mb_peak']:.0f} MiB")
 # The host's pauses in each window (the loadgen's real-time probe), so a
 # ratio skewed by the machine rather than the server can be seen as such.
@@ -256,11 +276,11 @@ def host(x):
     return (f"{h['late_count']} wake-ups >= {h['threshold_ms']:g} ms late, "
             f"{h['late_total_ms']:.1f} ms in all, the worst {h['max_late_ms']:.1f} ms, "
             f"work unit p50 {h['work_us_p50']:.2f} us")
-print(f"{'':6s} host probe: service {host(r)}; echo {host(e)}")
+print(f"{'':6s} host probe: service {host(r)}; {base} {host(e)}")
 def placement(x):
     g, m = x.get("loadgen_cpus", []), x.get("machine_cpus", [])
     return "anywhere" if g == m else f"CPU {','.join(map(str, g))} of {','.join(map(str, m))}"
-print(f"{'':6s} generator: service {placement(r)}; echo {placement(e)}")
+print(f"{'':6s} generator: service {placement(r)}; {base} {placement(e)}")
 if "interleave" in r:
     i = r["interleave"]
     print(f"{'':6s} interleaved: {i['turns']} turns of {i['slice_s']:g} s each, the first "
@@ -277,7 +297,7 @@ EOF
   else
     summary=$out/$name.txt  # interleaved; a sequential pair's service run prints it
     ((interleave)) || summary=$out/$name-service.txt
-    grep -h "vs echo" "$summary" || true
+    grep -h "vs $base" "$summary" || true
   fi
 done
 
@@ -293,26 +313,29 @@ if ((pairs > 1)) && command -v python3 >/dev/null; then
       [ -f "$out/$name-service.json" ] && files+=("$out/$name-service.json")
     done
     ((${#files[@]})) || continue
-    python3 - "$scen" "${files[@]}" <<'EOF'
+    python3 - "$scen" "$base" "${files[@]}" <<'EOF'
 import json, statistics, sys
-scen, files = sys.argv[1], sys.argv[2:]
+scen, base, files = sys.argv[1], sys.argv[2], sys.argv[3:]
 reports = [json.load(open(f)) for f in files]
 if scen == "open":
-    key, label, limit = "rtt_p99_ratio", "p99 service / echo", lambda x: x <= 1.5
+    key, label, limit = "rtt_p99_ratio", f"p99 service / {base}", lambda x: x <= 1.5
 else:
-    key, label, limit = "throughput_ratio", "frames/s service / echo", lambda x: x >= 0.6
+    key, label, limit = "throughput_ratio", f"frames/s service / {base}", lambda x: x >= 0.6
 xs = [r["vs_baseline"][key] for r in reports]
 met = [r["total_errors"] == 0 and limit(x) for r, x in zip(reports, xs)]
 cautioned = [bool(r["vs_baseline"].get("cautions")) for r in reports]
-print(f"{scen:6s} {label}: median x{statistics.median(xs):.3f}, range x{min(xs):.3f}-x{max(xs):.3f} "
-      f"({', '.join(f'x{x:.3f}' for x in xs)}); acceptance met in {sum(met)} of {len(xs)} pairs, "
-      f"{sum(m and not c for m, c in zip(met, cautioned))} of them without a caution")
+line = (f"{scen:6s} {label}: median x{statistics.median(xs):.3f}, range x{min(xs):.3f}-"
+        f"x{max(xs):.3f} ({', '.join(f'x{x:.3f}' for x in xs)})")
+if base == "echo":  # the acceptances compare the service with its echo
+    line += (f"; acceptance met in {sum(met)} of {len(xs)} pairs, "
+             f"{sum(m and not c for m, c in zip(met, cautioned))} of them without a caution")
+print(line)
 EOF
     # Every pair's turns as one longer run: its p99 ratio, and how far that
     # moves over the pairs of turns (handlift-loadgen --pool-pair).
     if [ "$scen" = open ] && ((interleave)); then
       pool=()
-      for f in "${files[@]}"; do pool+=(--pool-pair "$f,${f%-service.json}-echo.json"); done
+      for f in "${files[@]}"; do pool+=(--pool-pair "$f,${f%-service.json}-$base.json"); done
       printf 'open   ' && "$loadgen_bin" "${pool[@]}" || true
     fi
   done
