@@ -177,16 +177,18 @@ start_server() {
 # service with the baseline's report as its --baseline.
 run_pair() {
   local name=$1; shift
-  local echo_frames=() service_frames=()
+  local base_frames=() service_frames=() base_warmup=()
+  # A baseline that lifts calibrates its sessions too.
+  [ "$base" = echo ] || base_warmup=(--warmup-until-calibrated --warmup-max "$warmup_max")
   if [ "${LOADTEST_FRAMES:-0}" = 1 ]; then
-    echo_frames=(--frames-csv "$out/$name-$base-frames.csv")
+    base_frames=(--frames-csv "$out/$name-$base-frames.csv")
     service_frames=(--frames-csv "$out/$name-service-frames.csv")
   fi
   echo "== $name: $base (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
   start_server "$baseline_bin" "$out/$name-$base-server.log" "${base_flags[@]}"
   # shellcheck disable=SC2086  # LOADTEST_LOADGEN_FLAGS is a list of flags
   "$loadgen_bin" --target "127.0.0.1:$server_port" --server-pid "$server_pid" --label "$base" \
-    --json "$out/$name-$base.json" "${cpus_flag[@]}" "${echo_frames[@]}" "$@" \
+    --json "$out/$name-$base.json" "${cpus_flag[@]}" "${base_warmup[@]}" "${base_frames[@]}" "$@" \
     ${LOADTEST_LOADGEN_FLAGS:-} | tee "$out/$name-$base.txt"
   stop_servers
   echo "== $name: service (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
