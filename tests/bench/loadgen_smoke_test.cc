@@ -352,7 +352,7 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   o.label = "service";
   o.record_frames = true;
   InterleaveOptions il;
-  il.target = "127.0.0.1:" + std::to_string(echo->port());
+  il.target = echo->target();
   il.server_pid = echo->pid();
   il.slice_s = 1;
   il.settle_s = 0.1;
@@ -493,7 +493,7 @@ TEST(LoadgenSmokeTest, InterleavedClosedLoopSendsOnlyInEachServersTurns) {
   o.label = "first";
   o.record_frames = true;
   InterleaveOptions il;
-  il.target = "127.0.0.1:" + std::to_string(second->port());
+  il.target = second->target();
   il.label = "second";
   il.server_pid = second->pid();
   il.slice_s = 0.5;
