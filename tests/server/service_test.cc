@@ -376,8 +376,8 @@ double CounterValue(const Metrics& metrics, const std::string& name) {
 
 TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
   // --defer-periodic-search: a frame due for the periodic search is answered
-  // by tracking and its search runs after the reply, on the idle-priority
-  // search pool. Against a server that searches inline, the same stream
+  // by tracking and its search runs after the reply, on the nice-19 search
+  // pool. Against a server that searches inline, the same stream
   // must get the same answers but for those frames, bit for bit.
   SynthInput in = MakeSynthInput(43, 100);
   std::vector<v1::PoseOut> replies[2];
