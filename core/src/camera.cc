@@ -1,20 +1,27 @@
 #include "handlift/core/camera.h"
 
 #include <cmath>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 
 namespace handlift {
 
 absl::Status CameraIntrinsics::Validate() const {
-  if (!std::isfinite(fx) || fx <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat("camera fx must be finite and > 0, got ", fx));
+  for (const auto& [name, f] : {std::pair{"fx", fx}, std::pair{"fy", fy}}) {
+    if (!(f >= kMinFocalLength && f <= kMaxPixelCoordinate)) {
+      return absl::InvalidArgumentError(absl::StrCat("camera ", name, " must be in [",
+                                                     kMinFocalLength, ", ", kMaxPixelCoordinate,
+                                                     "] pixels, got ", f));
+    }
   }
-  if (!std::isfinite(fy) || fy <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat("camera fy must be finite and > 0, got ", fy));
+  for (const auto& [name, c] : {std::pair{"cx", cx}, std::pair{"cy", cy}}) {
+    if (!(std::abs(c) <= kMaxPixelCoordinate)) {
+      return absl::InvalidArgumentError(absl::StrCat("camera ", name,
+                                                     " must be finite and within +-",
+                                                     kMaxPixelCoordinate, " pixels, got ", c));
+    }
   }
-  if (!std::isfinite(cx)) return absl::InvalidArgumentError("camera cx must be finite");
-  if (!std::isfinite(cy)) return absl::InvalidArgumentError("camera cy must be finite");
   if (width < 0) return absl::InvalidArgumentError(absl::StrCat("camera width must be >= 0, got ", width));
   if (height < 0) return absl::InvalidArgumentError(absl::StrCat("camera height must be >= 0, got ", height));
   return absl::OkStatus();

@@ -20,6 +20,7 @@
 #include <Eigen/SVD>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/string_view.h"
 #include "lift_internal.h"
 
 namespace handlift {
@@ -61,6 +62,16 @@ using internal::Skew;
 
 constexpr double kMinDepth = 1e-3;
 constexpr int kPalmJoints[5] = {kWrist, kIndexMcp, kMiddleMcp, kRingMcp, kPinkyMcp};
+
+// Whether every joint is in front of the camera (z > kMinDepth), as every
+// lifted result must be.
+bool AllInFront(const Joints3& q) {
+  // A min without branches (a NaN depth fails the test only if it is
+  // q[0]'s; a finite pose has none): this runs on every accepted step.
+  double nearest = q[0].z();
+  for (int j = 1; j < kNumJoints; ++j) nearest = std::min(nearest, q[j].z());
+  return nearest > kMinDepth;
+}
 
 struct Observations {
   std::array<Eigen::Vector2d, kNumJoints> px;
@@ -309,7 +320,7 @@ class FrameSolver {
     HandSolution s;
     s.pose = *previous_;
     RefineJointly(&s, /*from_previous=*/true);
-    if (!std::isfinite(s.cost)) return false;
+    if (!std::isfinite(s.cost) || !AllInFront(s.joints)) return false;
     // The gate, per group of joints: the palm's (wrist, MCPs, thumb CMC)
     // and each finger's own.
     const Joints3& q = s.joints;  // RefineJointly's
@@ -1151,12 +1162,14 @@ class FrameSolver {
           for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(ChainParams(f) + 1 + k);
         }
         ClampToLimits(profile_, &cand);
-        if (cand.wrist.z() <= kMinDepth) {
+        Joints3 q2;
+        const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
+        // The projection clamps a joint's depth, so the cost alone would
+        // let a step carry a joint behind the camera.
+        if (c2 <= cost && !AllInFront(q2)) {
           mu *= 10;
           continue;
         }
-        Joints3 q2;
-        const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         if (c2 <= cost) {
           max_step = step.cwiseAbs().maxCoeff();
           // Converged when this step's decrease, or the next one's as the
@@ -1300,14 +1313,33 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
   if (options.chain_iterations < 0 || options.chain_iterations > 1000) {
     return absl::InvalidArgumentError("lifter: chain_iterations must be in [0, 1000]");
   }
-  if (!(options.tolerance_px >= 0) || !(options.prior_px >= 0) || !(options.flip_ratio >= 1) ||
-      !(options.refine_tolerance >= 0 && options.refine_tolerance < 1)) {
-    return absl::InvalidArgumentError(
-        "lifter: tolerance_px, prior_px must be >= 0, refine_tolerance in [0, 1), flip_ratio >= 1");
+  // Finite, and at least `lo` (above it when `open`): an infinite weight or
+  // threshold passes ">= 0" and then fails every lift.
+  const auto check = [](const char* name, double v, double lo, bool open) -> absl::Status {
+    if (std::isfinite(v) && (open ? v > lo : v >= lo)) return absl::OkStatus();
+    return absl::InvalidArgumentError(absl::StrCat("lifter: ", name, " must be finite and ",
+                                                   open ? "> " : ">= ", lo, ", got ", v));
+  };
+  for (const absl::Status& s : {check("tolerance_px", options.tolerance_px, 0, false),
+                                check("prior_px", options.prior_px, 0, false),
+                                check("tilt_prior", options.tilt_prior, 0, false),
+                                check("collapse_px", options.collapse_px, 0, false),
+                                check("ray_plane_angle_deg", options.ray_plane_angle_deg, 0, false),
+                                check("flip_ratio", options.flip_ratio, 1, false),
+                                check("track_gate_sigmas", options.track_gate_sigmas, 0, true)}) {
+    if (!s.ok()) return s;
   }
-  if (!(options.track_gate_sigmas > 0) || options.track_search_every < 0) {
+  if (!(options.refine_tolerance >= 0 && options.refine_tolerance < 1)) {
     return absl::InvalidArgumentError(
-        "lifter: track_gate_sigmas must be > 0 and track_search_every >= 0");
+        absl::StrCat("lifter: refine_tolerance must be in [0, 1), got ", options.refine_tolerance));
+  }
+  if (!(options.ray_plane_angle_deg <= 90)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "lifter: ray_plane_angle_deg must be in [0, 90], got ", options.ray_plane_angle_deg));
+  }
+  if (options.track_search_every < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("lifter: track_search_every must be >= 0, got ", options.track_search_every));
   }
   if (!(options.track_model_agreement >= 0 && options.track_model_agreement < 1e6)) {
     return absl::InvalidArgumentError("lifter: track_model_agreement must be in [0, 1e6)");
@@ -1317,9 +1349,56 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
   return Lifter(std::move(profile), *std::move(tables), options);
 }
 
+namespace {
+
+// A caller's previous pose, checked: every parameter finite, the wrist in
+// front of the camera, hand_rotation a rotation to within 1e-3 (a pose
+// stored in floats is one only to ~1e-7). What passes is returned as a
+// rotation to double precision within the profile's limits, since the
+// refinement keeps the skeleton rigid only from a rigid start.
+absl::StatusOr<HandPose> CheckedPreviousPose(const HandProfile& profile, const HandPose& pose,
+                                             absl::string_view name) {
+  auto bad = [name](auto&&... what) {
+    return absl::InvalidArgumentError(absl::StrCat(name, ": ", what...));
+  };
+  if (!pose.hand_rotation.allFinite()) return bad("hand_rotation has a non-finite entry");
+  if (!pose.wrist.allFinite()) return bad("wrist has a non-finite coordinate");
+  if (!(pose.wrist.z() > kMinDepth)) {
+    return bad("wrist must be in front of the camera (z > ", kMinDepth,
+               " m), got z = ", pose.wrist.z());
+  }
+  if (!std::isfinite(pose.thumb_tau)) return bad("thumb_tau is not finite");
+  if (!std::isfinite(pose.thumb_spread)) return bad("thumb_spread is not finite");
+  for (int f = 0; f < kNumFingers; ++f) {
+    if (!std::isfinite(pose.gamma[f])) return bad("gamma[", f, "] is not finite");
+    for (int k = 0; k < NumBones(f); ++k) {
+      if (!std::isfinite(pose.theta[f][k])) return bad("theta[", f, "][", k, "] is not finite");
+    }
+  }
+  const Eigen::Matrix3d& r = pose.hand_rotation;
+  const double off = (r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (!(off <= 1e-3) || !(r.determinant() > 0)) {
+    return bad("hand_rotation is not a rotation (max |R^T R - I| = ", off,
+               ", det = ", r.determinant(), ")");
+  }
+  HandPose out = pose;
+  if (off > 1e-12) {
+    // The nearest rotation.
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    out.hand_rotation = svd.matrixU() * svd.matrixV().transpose();
+  }
+  ClampToLimits(profile, &out);
+  return out;
+}
+
+}  // namespace
+
 absl::StatusOr<LiftResult> Lifter::Lift(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
                                         const HandPose* warm_start) const {
-  return LiftFrame(keypoints, camera, warm_start, /*stream_noise_px=*/-1);
+  if (warm_start == nullptr) return LiftFrame(keypoints, camera, nullptr, /*stream_noise_px=*/-1);
+  absl::StatusOr<HandPose> start = CheckedPreviousPose(*profile_, *warm_start, "warm_start");
+  if (!start.ok()) return start.status();
+  return LiftFrame(keypoints, camera, &*start, /*stream_noise_px=*/-1);
 }
 
 absl::StatusOr<LiftResult> Lifter::Track(const Keypoints2D& keypoints,
@@ -1329,7 +1408,9 @@ absl::StatusOr<LiftResult> Lifter::Track(const Keypoints2D& keypoints,
     return absl::InvalidArgumentError(
         absl::StrCat("track: stream_noise_px must be finite and >= 0, got ", stream_noise_px));
   }
-  return LiftFrame(keypoints, camera, &previous, stream_noise_px);
+  absl::StatusOr<HandPose> start = CheckedPreviousPose(*profile_, previous, "previous");
+  if (!start.ok()) return start.status();
+  return LiftFrame(keypoints, camera, &*start, stream_noise_px);
 }
 
 absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
@@ -1356,9 +1437,16 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
     }
     const Eigen::Vector2d& p = keypoints.px[j];
     const float conf = keypoints.confidence[j];
-    if (!p.allFinite()) {
+    // One test for both (a NaN fails it too).
+    if (!(std::abs(p.x()) <= CameraIntrinsics::kMaxPixelCoordinate &&
+          std::abs(p.y()) <= CameraIntrinsics::kMaxPixelCoordinate)) {
+      if (!p.allFinite()) {
+        return absl::InvalidArgumentError(absl::StrCat("keypoints: joint ", j, " (", JointName(j),
+                                                       ") has a non-finite coordinate"));
+      }
       return absl::InvalidArgumentError(
-          absl::StrCat("keypoints: joint ", j, " (", JointName(j), ") has a non-finite coordinate"));
+          absl::StrCat("keypoints: joint ", j, " (", JointName(j), ") is at (", p.x(), ", ", p.y(),
+                       ") px, beyond +-", CameraIntrinsics::kMaxPixelCoordinate, " px"));
     }
     if (!std::isfinite(conf) || conf < 0 || conf > 1) {
       return absl::InvalidArgumentError(absl::StrCat("keypoints: joint ", j, " (", JointName(j),
@@ -1375,7 +1463,24 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   HandSolution sol;
   if (stream_noise_px < 0 || !solver.Track(stream_noise_px, &sol)) sol = solver.Solve();
   if (!std::isfinite(sol.cost)) {
-    return absl::InternalError("lift: no palm pose could be found for these keypoints");
+    // The palm's candidates all failed: its five keypoints fit no view of
+    // the profile's palm (typically they nearly coincide).
+    Eigen::Vector2d lo = obs.px[kWrist], hi = obs.px[kWrist];
+    for (int j : kPalmJoints) {
+      lo = lo.cwiseMin(obs.px[j]);
+      hi = hi.cwiseMax(obs.px[j]);
+    }
+    return absl::InvalidArgumentError(absl::StrCat(
+        "keypoints: no view of the hand's palm projects onto the wrist and the four MCPs (they "
+        "span ",
+        (hi - lo).maxCoeff(), " px; collapse_px is ", options_.collapse_px, ")"));
+  }
+  if (!AllInFront(sol.joints)) {
+    int j = 0;
+    while (sol.joints[j].z() > kMinDepth) ++j;
+    return absl::InvalidArgumentError(absl::StrCat(
+        "keypoints: the hand that fits them best is not in front of the camera (joint ", j, " (",
+        JointName(j), ") at z = ", sol.joints[j].z(), " m): they are not a hand's projection"));
   }
   if (model_joints != nullptr) *model_joints = sol.joints;
   LiftResult r;

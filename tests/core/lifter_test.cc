@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <numbers>
 #include <optional>
 #include <random>
@@ -59,6 +60,20 @@ void ExpectCompliant(const HandProfile& p, const LiftResult& r) {
       EXPECT_NEAR((j[ChainJoint(f, k)] - prev).norm(), p.bone_length[f][k - 1], 1e-8);
       prev = j[ChainJoint(f, k)];
     }
+  }
+}
+
+// What any result must be beyond the skeleton: a proper rotation, and
+// every joint finite and in front of the camera.
+void ExpectRigidAndInFront(const LiftResult& r) {
+  EXPECT_LT((r.hand_rotation.transpose() * r.hand_rotation - Eigen::Matrix3d::Identity())
+                .cwiseAbs()
+                .maxCoeff(),
+            1e-9);
+  EXPECT_NEAR(r.hand_rotation.determinant(), 1, 1e-9);
+  for (int j = 0; j < kNumJoints; ++j) {
+    EXPECT_TRUE(r.joints[j].allFinite()) << JointName(j);
+    EXPECT_GT(r.joints[j].z(), 1e-3) << JointName(j);
   }
 }
 
@@ -162,18 +177,32 @@ TEST(LifterTest, OutputIsCompliantForNoisyRandomAndGarbageInput) {
     }
     inputs.push_back(random);
     inputs.push_back(collapsed);
-    for (const Keypoints2D& k : inputs) {
-      auto r = lifter.Lift(k, s.camera);
+    for (size_t i = 0; i < inputs.size(); ++i) {
+      auto r = lifter.Lift(inputs[i], s.camera);
       if (!r.ok()) {
         ++errors;
-        EXPECT_FALSE(r.status().message().empty());
+        // The input's fault, and said so.
+        EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << r.status();
+        EXPECT_NE(r.status().message().find("keypoints"), std::string::npos) << r.status();
         continue;
       }
+      EXPECT_NE(&inputs[i], &inputs.back()) << "a collapsed palm must not lift";
       ExpectCompliant(s.profile, *r);
+      ExpectRigidAndInFront(*r);
       EXPECT_TRUE(std::isfinite(r->residual_px));
+      // residual_px is the RMS reprojection error of the joints it used.
+      double sum = 0;
+      int used = 0;
+      for (int j = 0; j < kNumJoints; ++j) {
+        if (!inputs[i].Has(j)) continue;
+        sum += (s.camera.Project(r->joints[j]) - inputs[i].px[j]).squaredNorm();
+        ++used;
+      }
+      EXPECT_NEAR(r->residual_px, std::sqrt(sum / used), 1e-6 * (1 + r->residual_px));
       results.push_back(*r);
     }
   }
+  EXPECT_GE(errors, static_cast<int>(s.joints.size()));  // the collapsed frames at least
   EXPECT_GT(results.size(), 2 * s.joints.size());
   // One length per bone across all frames of the lift: spread <= 0.01 mm.
   for (int f = 0; f < kNumFingers; ++f) {
@@ -216,6 +245,110 @@ TEST(LifterTest, BadInputGetsAClearError) {
   bad.kappa_little = -1;
   EXPECT_FALSE(Lifter::Create(std::make_shared<const HandProfile>(bad)).ok());
   EXPECT_FALSE(Lifter::Create(nullptr).ok());
+}
+
+TEST(LifterTest, ACallersPreviousPoseIsCheckedAndMadeRigid) {
+  const SynthSequence s = Sequence(11, Handedness::kRight, SynthCamera::kEgocentric, 5);
+  const Lifter lifter = MakeLifter(s.profile);
+  const Keypoints2D k = Project(s.camera, s.joints[0], kAllJointsMask);
+  auto good = lifter.Lift(k, s.camera);
+  ASSERT_TRUE(good.ok()) << good.status();
+  const HandPose pose = good->pose;
+  const double noise = good->noise_px;
+  auto expect_refused = [&](const HandPose& bad, const std::string& what) {
+    auto warm = lifter.Lift(k, s.camera, &bad);
+    EXPECT_EQ(warm.status().code(), absl::StatusCode::kInvalidArgument) << what;
+    EXPECT_NE(warm.status().message().find("warm_start: " + what), std::string::npos)
+        << warm.status();
+    auto tracked = lifter.Track(k, s.camera, bad, noise);
+    EXPECT_EQ(tracked.status().code(), absl::StatusCode::kInvalidArgument) << what;
+    EXPECT_NE(tracked.status().message().find("previous: " + what), std::string::npos)
+        << tracked.status();
+  };
+  HandPose bad = pose;
+  bad.hand_rotation(0, 0) = std::nan("");
+  expect_refused(bad, "hand_rotation");
+  bad = pose;
+  bad.theta[2][1] = std::nan("");
+  expect_refused(bad, "theta[2][1]");
+  bad = pose;
+  bad.thumb_tau = std::numeric_limits<double>::infinity();
+  expect_refused(bad, "thumb_tau");
+  bad = pose;
+  bad.wrist.z() = -0.2;
+  expect_refused(bad, "wrist must be in front");
+  for (const double scale : {1.05, 0.8, -1.0}) {
+    bad = pose;
+    bad.hand_rotation *= scale;
+    expect_refused(bad, "hand_rotation is not a rotation");
+  }
+  // A rotation stored in floats, or off by a little more, is repaired: the
+  // skeleton stays rigid (it was not: det 1.0003 and bones off by ~0.1 mm).
+  HandPose nearly = pose;
+  nearly.hand_rotation = (pose.hand_rotation.cast<float>().cast<double>() * (1 + 1e-4)).eval();
+  nearly.theta[1][0] = s.profile.limits.theta_max[1][0] + 0.2;  // beyond its limit: clamped
+  for (const auto& r :
+       {lifter.Track(k, s.camera, nearly, noise), lifter.Lift(k, s.camera, &nearly)}) {
+    ASSERT_TRUE(r.ok()) << r.status();
+    ExpectCompliant(s.profile, *r);
+    ExpectRigidAndInFront(*r);
+  }
+}
+
+TEST(LifterTest, OptionsThatWouldFailEveryLiftAreRefusedByName) {
+  const HandProfile p = HandProfile::DefaultAdult();
+  const double inf = std::numeric_limits<double>::infinity();
+  const struct {
+    const char* name;
+    double LiftOptions::*field;
+    double value;
+  } cases[] = {
+      {"tilt_prior", &LiftOptions::tilt_prior, std::nan("")},
+      {"tilt_prior", &LiftOptions::tilt_prior, inf},
+      {"tilt_prior", &LiftOptions::tilt_prior, -1},
+      {"prior_px", &LiftOptions::prior_px, inf},
+      {"tolerance_px", &LiftOptions::tolerance_px, inf},
+      {"track_gate_sigmas", &LiftOptions::track_gate_sigmas, inf},
+      {"track_gate_sigmas", &LiftOptions::track_gate_sigmas, 0},
+      {"collapse_px", &LiftOptions::collapse_px, std::nan("")},
+      {"ray_plane_angle_deg", &LiftOptions::ray_plane_angle_deg, 120},
+      {"flip_ratio", &LiftOptions::flip_ratio, inf},
+      {"refine_tolerance", &LiftOptions::refine_tolerance, std::nan("")},
+  };
+  for (const auto& c : cases) {
+    LiftOptions o;
+    o.*c.field = c.value;
+    auto l = Lifter::Create(std::make_shared<const HandProfile>(p), o);
+    EXPECT_EQ(l.status().code(), absl::StatusCode::kInvalidArgument) << c.name << " " << c.value;
+    EXPECT_NE(l.status().message().find(c.name), std::string::npos) << l.status();
+  }
+  EXPECT_TRUE(Lifter::Create(std::make_shared<const HandProfile>(p), LiftOptions{}).ok());
+}
+
+TEST(LifterTest, CoordinatesThatWouldOverflowAreRefused) {
+  const HandProfile p = HandProfile::DefaultAdult();
+  const Lifter lifter = MakeLifter(p);
+  const SynthSequence s = Sequence(11, Handedness::kRight, SynthCamera::kEgocentric, 5);
+  const Keypoints2D k = Project(s.camera, s.joints[0], kAllJointsMask);
+  Keypoints2D far = k;
+  far.px[kIndexTip].x() = 1e154;
+  auto r = lifter.Lift(far, s.camera);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("index_tip"), std::string::npos) << r.status();
+  // A focal length of 1e-310 is > 0, and made every ray infinite.
+  for (const double fx : {1e-310, 1e-4, 1e300}) {
+    CameraIntrinsics cam = s.camera;
+    cam.fx = fx;
+    r = lifter.Lift(k, cam);
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << fx;
+    EXPECT_NE(r.status().message().find("fx"), std::string::npos) << r.status();
+  }
+  CameraIntrinsics cam = s.camera;
+  cam.cy = 1e200;
+  EXPECT_NE(cam.Validate().message().find("cy"), std::string::npos);
+  // Normalised image coordinates are in range.
+  CameraIntrinsics normalised{.fx = 0.9, .fy = 0.9, .cx = 0.5, .cy = 0.5};
+  EXPECT_TRUE(normalised.Validate().ok());
 }
 
 TEST(LifterTest, MissingOptionalJointsAndLowConfidenceAreFine) {

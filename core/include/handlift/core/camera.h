@@ -15,8 +15,15 @@ struct CameraIntrinsics {
   double cx = 0, cy = 0;  // principal point, pixels
   int width = 0, height = 0;  // image size, pixels; 0 = unknown
 
-  // OK iff fx, fy are finite and > 0, cx, cy finite, width/height >= 0.
-  // The message names the offending field.
+  // Bounds that keep rays and projections far from overflow (a focal
+  // length of 1e-310 passes "> 0" and makes every ray infinite). Keypoints
+  // in normalised image coordinates (fx near 1) are within them.
+  static constexpr double kMinFocalLength = 1e-3;     // pixels
+  static constexpr double kMaxPixelCoordinate = 1e9;  // |fx|, |cx|, a keypoint's |x|...
+
+  // OK iff fx, fy are finite and in [kMinFocalLength, kMaxPixelCoordinate],
+  // |cx|, |cy| <= kMaxPixelCoordinate, width/height >= 0. The message names
+  // the offending field.
   absl::Status Validate() const;
 
   // The ray through pixel `px`, scaled so that its z is 1.

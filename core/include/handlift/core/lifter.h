@@ -189,15 +189,25 @@ class PendingSearch;
 // thread-safe.
 class Lifter {
  public:
-  // Validates the profile and builds (or fetches cached) lookup tables.
+  // Validates the profile and the options (InvalidArgument naming the
+  // field) and builds (or fetches cached) lookup tables.
   static absl::StatusOr<Lifter> Create(std::shared_ptr<const HandProfile> profile,
                                        const LiftOptions& options = {});
 
   // Lifts one frame. `warm_start`, if given, is the previous frame's pose
   // (right-hand model coordinates, as in LiftResult::pose) and is used to
-  // initialise the iteration and to resolve ambiguities.
+  // initialise the iteration and to resolve ambiguities; a rotation off by
+  // up to 1e-3 (a pose stored in floats) is first made the nearest rotation,
+  // and angles beyond the profile's limits are clamped. Every joint of a
+  // result is in front of the camera (z > 1 mm).
   // Errors: InvalidArgument naming the joint when a required joint is
-  // missing or a coordinate is not finite, or the camera is invalid.
+  // missing or a coordinate is not finite or beyond
+  // CameraIntrinsics::kMaxPixelCoordinate; naming the camera's field when
+  // it is invalid; naming warm_start's field when it is not finite, its
+  // wrist is not in front of the camera or its hand_rotation is not a
+  // rotation; and when no hand in front of the camera fits the keypoints
+  // (the palm's keypoints nearly coincide, or the best fit would put a
+  // joint behind the camera).
   absl::StatusOr<LiftResult> Lift(const Keypoints2D& keypoints,
                                   const CameraIntrinsics& camera,
                                   const HandPose* warm_start = nullptr) const;
@@ -208,8 +218,8 @@ class Lifter {
   // times `stream_noise_px` (the stream's pixel noise: a recent searched
   // frame's LiftResult::noise_px) the frame is lifted exactly as
   // Lift(keypoints, camera, &previous) would, without kTracked.
-  // Errors: as Lift(); InvalidArgument if stream_noise_px is negative or
-  // not finite.
+  // Errors: as Lift(), `previous` checked as Lift()'s warm_start is;
+  // InvalidArgument if stream_noise_px is negative or not finite.
   absl::StatusOr<LiftResult> Track(const Keypoints2D& keypoints, const CameraIntrinsics& camera,
                                    const HandPose& previous, double stream_noise_px) const;
 
