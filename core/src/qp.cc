@@ -296,7 +296,15 @@ absl::StatusOr<Rows> Normalise(const Eigen::MatrixXd& a, const Eigen::VectorXd& 
   r.norm.resize(m);
   int kept = 0;
   for (int i = 0; i < m; ++i) {
-    const double nrm = a.row(i).norm();
+    double nrm = a.row(i).norm();
+    // Squares of entries beyond ~1e154 overflow and of entries below
+    // ~1e-154 underflow: such a row would be dropped as 0 >= 0, or read as
+    // a zero row, without the scaled norm.
+    if (!std::isfinite(nrm) || nrm == 0) nrm = a.row(i).stableNorm();
+    if (!std::isfinite(nrm)) {
+      return absl::InvalidArgumentError(absl::StrCat("QP: ", equality ? "equality " : "inequality ",
+                                                     i, "'s row has a norm beyond double range"));
+    }
     if (nrm == 0) {
       const bool ok = equality ? std::abs(b(i)) <= tol * (1 + std::abs(b(i)))
                                : b(i) <= tol * (1 + std::abs(b(i)));
@@ -382,8 +390,9 @@ absl::StatusOr<QpSolution> SolveQp(const QpProblem& problem, const QpOptions& op
       !problem.ineq_rhs.allFinite()) {
     return absl::InvalidArgumentError("QP: gradient or right-hand sides have non-finite entries");
   }
-  if (!(options.tolerance > 0)) {
-    return absl::InvalidArgumentError("QP: tolerance must be > 0");
+  if (!(options.tolerance > 0 && std::isfinite(options.tolerance))) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("QP: tolerance must be finite and > 0, got ", options.tolerance));
   }
   const double hmax = problem.hessian.cwiseAbs().maxCoeff();
   if ((problem.hessian - problem.hessian.transpose()).cwiseAbs().maxCoeff() >

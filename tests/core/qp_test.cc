@@ -225,6 +225,26 @@ TEST(QpTest, ZeroRowsAreCheckedNotDivided) {
   EXPECT_EQ(SolveQp(p).status().code(), absl::StatusCode::kFailedPrecondition);
 }
 
+TEST(QpTest, RowsBeyondTheSquaresRangeAreScaledNotDropped) {
+  // The squares of 1e200 overflow and those of 1e-200 underflow: a plain
+  // norm would read the first row as inf (and divide it to 0 >= 0) and the
+  // second as a zero row.
+  for (const double scale : {1e200, 1e-200}) {
+    QpProblem p = QpProblem::Zero(1);
+    p.hessian(0, 0) = 1;
+    p.AddInequality(Eigen::VectorXd::Constant(1, scale), scale);  // x >= 1
+    auto s = SolveQp(p);
+    ASSERT_TRUE(s.ok()) << s.status();
+    EXPECT_NEAR(s->x(0), 1, 1e-12) << "scale " << scale;
+  }
+  QpProblem p = QpProblem::Zero(2);
+  p.hessian.setIdentity();
+  p.AddInequality(Eigen::Vector2d(1.5e308, 1.5e308), 0);  // its norm is beyond double range
+  auto s = SolveQp(p);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.status().message().find("inequality 0"), absl::string_view::npos) << s.status();
+}
+
 TEST(QpTest, SemidefiniteHessian) {
   // H = diag(1, 0): x2 only bounded by x2 <= 2, pushed up by g2 = -1.
   QpProblem p = QpProblem::Zero(2);
@@ -345,6 +365,14 @@ TEST(QpTest, BadInputIsRejectedWithAReason) {
     q.ineq_rhs.resize(2);  // rows and rhs disagree
     q.ineq_rhs.setZero();
     EXPECT_EQ(SolveQp(q).status().code(), absl::StatusCode::kInvalidArgument);
+  }
+  for (const double tolerance :
+       {0.0, -1.0, std::numeric_limits<double>::infinity(), std::nan("")}) {
+    QpOptions o;
+    o.tolerance = tolerance;
+    auto s = SolveQp(p, o);
+    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument) << tolerance;
+    EXPECT_NE(s.status().message().find("tolerance"), absl::string_view::npos);
   }
   EXPECT_EQ(SolveQp(QpProblem::Zero(0)).status().code(), absl::StatusCode::kInvalidArgument);
 }
