@@ -67,7 +67,11 @@ absl::Status CheckFrame(const Keypoints3D& k) {
   return absl::OkStatus();
 }
 
+// Of the finite entries: a frame whose geometry is degenerate for one
+// statistic (coincident index and pinky MCPs make lambda 0/0) leaves it
+// out, and a NaN would break nth_element's ordering.
 double Median(std::vector<double> v) {
+  std::erase_if(v, [](double d) { return !std::isfinite(d); });
   if (v.empty()) return 0;
   const size_t mid = v.size() / 2;
   std::nth_element(v.begin(), v.begin() + mid, v.end());

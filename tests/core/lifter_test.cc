@@ -874,6 +874,22 @@ TEST(CalibrateFrom3DTest, RecoversASyntheticUser) {
   EXPECT_FALSE(CalibrateFrom3D({}, Handedness::kLeft, HandProfile::DefaultAdult()).ok());
 }
 
+TEST(CalibrateFrom3DTest, AFewDegenerateFramesAreLeftOutOfTheMedians) {
+  // Coincident index and pinky MCPs make lambda and rho 0/0 in their frame;
+  // here in a third of the frames.
+  const SynthSequence s = Sequence(15, Handedness::kLeft, SynthCamera::kEgocentric, 200);
+  std::vector<Keypoints3D> frames(s.joints.size());
+  for (size_t n = 0; n < s.joints.size(); ++n)
+    for (int j = 0; j < kNumJoints; ++j) frames[n].Set(j, s.joints[n][j]);
+  for (size_t n = 0; n < frames.size(); n += 3) frames[n].xyz[kPinkyMcp] = frames[n].xyz[kIndexMcp];
+  auto p = CalibrateFrom3D(frames, Handedness::kLeft, HandProfile::DefaultAdult(Handedness::kLeft));
+  ASSERT_TRUE(p.ok()) << p.status();
+  EXPECT_NEAR(p->lambda, s.profile.lambda, 1e-6);
+  EXPECT_NEAR(p->rho, s.profile.rho, 1e-6);
+  EXPECT_NEAR(p->kappa_little, s.profile.kappa_little, 1e-6);
+  EXPECT_NEAR(p->palm_angle, s.profile.palm_angle, 1e-6);
+}
+
 // The paper's Table 1 protocol on the shared STB sequence (left hand, joint 0
 // is the palm centre): profile from the ground truth (FL^a), 11 keypoints.
 class StbTest : public ::testing::Test {
