@@ -86,6 +86,18 @@ TEST(SynthTest, PosesWithinLimitsAndJointsAreForwardKinematics) {
       for (int j = 0; j < kNumJoints; ++j) {
         ASSERT_LT((fk[j] - s.joints[i][j]).norm(), 1e-12) << "frame " << i << " joint " << j;
       }
+      // And, without ForwardKinematics, the skeleton is the profile's.
+      const Joints3& q = s.joints[i];
+      ASSERT_NEAR((q[kIndexMcp] - q[kWrist]).norm(), s.profile.kappa_index, 1e-12) << i;
+      ASSERT_NEAR((q[kPinkyMcp] - q[kWrist]).norm(), s.profile.kappa_little, 1e-12) << i;
+      ASSERT_NEAR((q[kThumbMcp] - q[kThumbCmc]).norm(), s.profile.kappa_thumb, 1e-12) << i;
+      for (int f = 0; f < kNumFingers; ++f) {
+        for (int k = 1; k <= NumBones(f); ++k) {
+          const Eigen::Vector3d& from = k == 1 ? q[BaseJoint(f)] : q[ChainJoint(f, k - 1)];
+          ASSERT_NEAR((q[ChainJoint(f, k)] - from).norm(), s.profile.bone_length[f][k - 1], 1e-12)
+              << "frame " << i << " finger " << f << " bone " << k;
+        }
+      }
     }
   }
 }
