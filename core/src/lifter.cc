@@ -1424,6 +1424,12 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
       return absl::InvalidArgumentError(
           absl::StrCat("keypoints: required joint ", j, " (", JointName(j), ") is missing"));
     }
+    if (keypoints.confidence[j] == 0.0f) {
+      return absl::InvalidArgumentError(absl::StrCat("keypoints: required joint ", j, " (",
+                                                     JointName(j),
+                                                     ") has confidence 0: the detector did not "
+                                                     "see it"));
+    }
   }
   const bool left = profile_->handedness == Handedness::kLeft;
   Observations obs;
@@ -1451,6 +1457,14 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
     if (!std::isfinite(conf) || conf < 0 || conf > 1) {
       return absl::InvalidArgumentError(absl::StrCat("keypoints: joint ", j, " (", JointName(j),
                                                      ") confidence must be in [0, 1], got ", conf));
+    }
+    if (conf == 0.0f) {
+      // A detector's "not seen", as on the wire (server/convert.cc): absent.
+      obs.mask &= ~(JointMask{1} << j);
+      obs.px[j] = Eigen::Vector2d::Zero();
+      obs.ray[j] = Eigen::Vector3d::UnitZ();
+      obs.w[j] = 0;
+      continue;
     }
     // A left hand is lifted as the right hand of the mirrored image.
     obs.px[j] = left ? Eigen::Vector2d(2 * camera.cx - p.x(), p.y()) : p;

@@ -351,6 +351,25 @@ TEST(LifterTest, CoordinatesThatWouldOverflowAreRefused) {
   EXPECT_TRUE(normalised.Validate().ok());
 }
 
+TEST(LifterTest, ConfidenceZeroIsNotSeenAsOnTheWire) {
+  const SynthSequence s = Sequence(12, Handedness::kRight, SynthCamera::kFrontal, 10);
+  const Lifter lifter = MakeLifter(s.profile);
+  Keypoints2D k = Project(s.camera, s.joints[4], kAllJointsMask);
+  Keypoints2D unseen = k, absent = k;
+  unseen.confidence[kMiddlePip] = 0.0f;
+  absent.present &= ~(1u << kMiddlePip);
+  auto a = lifter.Lift(unseen, s.camera);
+  auto b = lifter.Lift(absent, s.camera);
+  ASSERT_TRUE(a.ok() && b.ok()) << a.status() << " " << b.status();
+  for (int j = 0; j < kNumJoints; ++j) EXPECT_EQ(a->joints[j], b->joints[j]) << JointName(j);
+  EXPECT_EQ(a->residual_px, b->residual_px);
+  unseen.confidence[kRingTip] = 0.0f;  // required
+  auto r = lifter.Lift(unseen, s.camera);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("ring_tip) has confidence 0"), std::string::npos)
+      << r.status();
+}
+
 TEST(LifterTest, MissingOptionalJointsAndLowConfidenceAreFine) {
   const SynthSequence s = Sequence(12, Handedness::kRight, SynthCamera::kFrontal, 30);
   const Lifter lifter = MakeLifter(s.profile);

@@ -23,7 +23,9 @@ namespace handlift {
 // One frame of 2D keypoints. Joints not in `present` are ignored.
 struct Keypoints2D {
   std::array<Eigen::Vector2d, kNumJoints> px;  // pixels
-  std::array<float, kNumJoints> confidence;    // in (0, 1]; 1 if unknown
+  // In [0, 1]; 1 if unknown. 0 is a detector's "not seen": the lifter
+  // treats the joint as absent, as the service does.
+  std::array<float, kNumJoints> confidence;
   JointMask present = 0;
   Keypoints2D() {
     px.fill(Eigen::Vector2d::Zero());
