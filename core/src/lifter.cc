@@ -81,6 +81,17 @@ struct Observations {
   bool Has(int j) const { return (mask >> j) & 1u; }
 };
 
+// The larger side of the box around the palm's keypoints (the wrist and
+// the four MCPs), pixels.
+double PalmSpanPx(const Observations& obs) {
+  Eigen::Vector2d lo = obs.px[kWrist], hi = obs.px[kWrist];
+  for (int j : kPalmJoints) {
+    lo = lo.cwiseMin(obs.px[j]);
+    hi = hi.cwiseMax(obs.px[j]);
+  }
+  return (hi - lo).maxCoeff();
+}
+
 struct Projector {
   double fx, fy, cx, cy;
   Eigen::Vector2d Residual(const Eigen::Vector3d& q, const Eigen::Vector2d& px) const {
@@ -1269,12 +1280,7 @@ class FrameSolver {
   }
 
   void AddPalmFlags(HandSolution& s) const {
-    Eigen::Vector2d lo = obs_.px[kWrist], hi = obs_.px[kWrist];
-    for (int j : kPalmJoints) {
-      lo = lo.cwiseMin(obs_.px[j]);
-      hi = hi.cwiseMax(obs_.px[j]);
-    }
-    if ((hi - lo).maxCoeff() < options_.collapse_px) s.flags |= kPalmCollapsed;
+    if (PalmSpanPx(obs_) < options_.collapse_px) s.flags |= kPalmCollapsed;
     const Eigen::Vector3d line =
         (s.pose.hand_rotation * (palm_.points[4] - palm_.points[1])).normalized();
     if (std::abs(obs_.ray[kWrist].dot(line)) <
@@ -1479,15 +1485,10 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   if (!std::isfinite(sol.cost)) {
     // The palm's candidates all failed: its five keypoints fit no view of
     // the profile's palm (typically they nearly coincide).
-    Eigen::Vector2d lo = obs.px[kWrist], hi = obs.px[kWrist];
-    for (int j : kPalmJoints) {
-      lo = lo.cwiseMin(obs.px[j]);
-      hi = hi.cwiseMax(obs.px[j]);
-    }
     return absl::InvalidArgumentError(absl::StrCat(
         "keypoints: no view of the hand's palm projects onto the wrist and the four MCPs (they "
         "span ",
-        (hi - lo).maxCoeff(), " px; collapse_px is ", options_.collapse_px, ")"));
+        PalmSpanPx(obs), " px; collapse_px is ", options_.collapse_px, ")"));
   }
   if (!AllInFront(sol.joints)) {
     int j = 0;
