@@ -9,6 +9,7 @@
 #include <fstream>
 #include <map>
 #include <numbers>
+#include <optional>
 #include <sstream>
 #include <string_view>
 
@@ -182,14 +183,59 @@ int LineOfKey(const std::string& content, const std::string& key) {
                  std::count(content.begin(), content.begin() + static_cast<long>(at), '\n'));
 }
 
+// The 1-based line of byte `byte` of `content`.
+int LineOfByte(const std::string& content, size_t byte) {
+  byte = std::min(byte, content.size());
+  return 1 + static_cast<int>(
+                 std::count(content.begin(), content.begin() + static_cast<long>(byte), '\n'));
+}
+
+// A SAX pass that only records where parsing fails: nlohmann's out_of_range
+// (406, a number beyond double's range) carries no position, the SAX
+// interface's parse_error() does.
+class FailurePosition final : public nlohmann::json_sax<Json> {
+ public:
+  bool null() override { return true; }
+  bool boolean(bool) override { return true; }
+  bool number_integer(number_integer_t) override { return true; }
+  bool number_unsigned(number_unsigned_t) override { return true; }
+  bool number_float(number_float_t, const string_t&) override { return true; }
+  bool string(string_t&) override { return true; }
+  bool binary(binary_t&) override { return true; }
+  bool start_object(std::size_t) override { return true; }
+  bool key(string_t&) override { return true; }
+  bool end_object() override { return true; }
+  bool start_array(std::size_t) override { return true; }
+  bool end_array() override { return true; }
+  bool parse_error(std::size_t position, const std::string&,
+                   const nlohmann::detail::exception&) override {
+    position_ = position;
+    return false;
+  }
+  std::optional<size_t> position() const { return position_; }
+
+ private:
+  std::optional<size_t> position_;
+};
+
 grpc::Status ParseJson(const std::string& content, const std::string& source, Json* out) {
   try {
     *out = Json::parse(content);
   } catch (const Json::parse_error& e) {
-    const size_t byte = std::min(e.byte, content.size());
-    const int line = 1 + static_cast<int>(std::count(
-                             content.begin(), content.begin() + static_cast<long>(byte), '\n'));
-    return LineError(source, line, std::string("invalid JSON: ") + e.what());
+    return LineError(source, LineOfByte(content, e.byte), std::string("invalid JSON: ") + e.what());
+  } catch (const std::exception& e) {
+    // Not a syntax error: e.g. out_of_range (a number beyond double's
+    // range). Nothing may escape: the line, if a SAX pass finds it.
+    std::optional<size_t> position;
+    try {
+      FailurePosition sax;
+      Json::sax_parse(content, &sax);
+      position = sax.position();
+    } catch (const std::exception&) {
+    }
+    const std::string why = std::string("invalid JSON: ") + e.what();
+    if (position.has_value()) return LineError(source, LineOfByte(content, *position), why);
+    return Invalid(source + ": " + why);
   }
   if (!out->is_object()) return LineError(source, 1, "expected a JSON object");
   return grpc::Status::OK;

@@ -7,6 +7,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -187,6 +188,18 @@ TEST(ToolFilesTest, BadCameraIsNamed) {
   EXPECT_THAT(s.error_message(), HasSubstr("cam.json:1: invalid JSON"));
 }
 
+// nlohmann reports a number beyond double's range as out_of_range (406), not
+// parse_error: it must still be an error naming the file and line, not an
+// exception.
+TEST(ToolFilesTest, OutOfRangeNumberInCameraIsNamed) {
+  CameraIntrinsics c;
+  const grpc::Status s =
+      ParseCameraJson("{\"fy\": 1, \"cx\": 1, \"cy\": 1,\n \"fx\": 1e400}", "cam.json", &c);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("cam.json:2: invalid JSON"));
+  EXPECT_THAT(s.error_message(), HasSubstr("1e400"));
+}
+
 TEST(ToolFilesTest, ProfileIsTheProtoTheServerMakesOfHandliftIosProfile) {
   v1::Profile ours;
   ASSERT_TRUE(ReadProfileJson(DataPath("profile.json"), &ours).ok());
@@ -237,6 +250,34 @@ TEST(ToolFilesTest, BadProfilesAreNamed) {
   s = ParseProfileJson(replace("\"thumb\": [37.7533617247, 35.6468396319]", "\"thumb\": [37.7]"),
                        "p.json", &p);
   EXPECT_THAT(s.error_message(), HasSubstr("field 'bone_length_mm.thumb' must be an array of 2"));
+}
+
+TEST(ToolFilesTest, OutOfRangeNumberInProfileIsNamed) {
+  std::string text;
+  {
+    std::ifstream f(DataPath("profile.json"));
+    text.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  const std::string key = "\"kappa_index_mm\": ";
+  const size_t at = text.find(key);
+  ASSERT_NE(at, std::string::npos);
+  const size_t end = text.find_first_of(",\n", at + key.size());
+  text.replace(at + key.size(), end - at - key.size(), "1e400");
+  const int line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + at, '\n'));
+  v1::Profile p;
+  const grpc::Status s = ParseProfileJson(text, "p.json", &p);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(s.error_message(), HasSubstr("p.json:" + std::to_string(line) + ": invalid JSON"));
+
+  // And through the file reader, as handlift-client --profile reads it.
+  const std::string path = ::testing::TempDir() + "/out_of_range_profile.json";
+  {
+    std::ofstream f(path, std::ios::binary);
+    f << text;
+  }
+  const grpc::Status r = ReadProfileJson(path, &p);
+  EXPECT_EQ(r.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(r.error_message(), HasSubstr(path + ":" + std::to_string(line) + ": invalid JSON"));
 }
 
 }  // namespace
