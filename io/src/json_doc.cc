@@ -141,6 +141,13 @@ const char* TypeName(const Json& v) {
   }
 }
 
+// A scalar's JSON text. Strings need not be valid UTF-8 (a comment may hold
+// a file path): dump() would throw type_error 316 on a bad byte, `replace`
+// writes U+FFFD for it instead.
+std::string Dump(const nlohmann::ordered_json& v) {
+  return v.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace);
+}
+
 void AppendNumber(const nlohmann::ordered_json& v, int digits, std::string* out) {
   if (v.is_number_float() && digits > 0) {
     const double d = v.get<double>();
@@ -148,7 +155,7 @@ void AppendNumber(const nlohmann::ordered_json& v, int digits, std::string* out)
     std::snprintf(buf, sizeof(buf), "%.*g", digits, d);
     out->append(buf);
   } else {
-    out->append(v.dump());
+    out->append(Dump(v));
   }
 }
 
@@ -165,7 +172,7 @@ void Emit(const nlohmann::ordered_json& v, int indent, int digits, std::string* 
       if (!first) out->append(",\n");
       first = false;
       out->append(pad);
-      out->append(nlohmann::ordered_json(it.key()).dump());
+      out->append(Dump(nlohmann::ordered_json(it.key())));
       out->append(": ");
       Emit(it.value(), indent + 2, digits, out);
     }
@@ -201,7 +208,7 @@ void Emit(const nlohmann::ordered_json& v, int indent, int digits, std::string* 
     AppendNumber(v, digits, out);
     return;
   }
-  out->append(v.dump());
+  out->append(Dump(v));
 }
 
 }  // namespace

@@ -84,7 +84,8 @@ class JsonDoc {
 // Writes `value` as indented JSON: one object member per line, arrays of
 // scalars on one line. Floating-point numbers get `significant_digits`
 // digits (12 is exact enough for millimetres and degrees converted from SI
-// units and avoids 81.19999999999999); 0 gives the shortest exact form.
+// units and avoids 81.19999999999999); 0 gives the shortest exact form. Bytes
+// of strings that are not valid UTF-8 are written as U+FFFD; nothing throws.
 std::string FormatJson(const nlohmann::ordered_json& value, int significant_digits);
 
 }  // namespace handlift::io::internal

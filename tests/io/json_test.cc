@@ -170,6 +170,20 @@ TEST(ProfileJson, RoundTripKeepsEveryField) {
   }
 }
 
+// The comment carries an input path (`handlift calibrate`), which need not be
+// UTF-8: nlohmann's dump() throws type_error 316 on invalid UTF-8, so the
+// writer replaces bad bytes (U+FFFD) and the file still parses back.
+TEST(ProfileJson, CommentThatIsNotUtf8IsReplacedNotThrown) {
+  const HandProfile p = HandProfile::DefaultAdult(Handedness::kRight);
+  std::string text;
+  EXPECT_NO_THROW(text = FormatProfileJson(p, "x\xff"));
+  absl::StatusOr<HandProfile> back = ParseProfileJson(text, "p.json");
+  ASSERT_TRUE(back.ok()) << back.status() << "\n" << text;
+  ExpectProfilesNear(p, *back);
+  const nlohmann::json j = nlohmann::json::parse(text);
+  EXPECT_EQ(j["comment"], "x\xEF\xBF\xBD");  // U+FFFD in UTF-8
+}
+
 // A new HandProfile field must reach the file format: this trips when the
 // struct changes so that profile_json.cc, docs/formats.md and Unusual() above
 // are updated with it.

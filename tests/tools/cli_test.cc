@@ -496,6 +496,21 @@ TEST_F(Cli, CalibrateFrom3DRecoversTheProfile) {
               HasSubstr(P("gap.csv") + ":2: frame 0 lacks required joint(s) thumb_cmc (1)"));
 }
 
+// The profile's comment names the input; a path that is not UTF-8 must not
+// make the JSON writer throw (it used to abort with type_error 316).
+TEST_F(Cli, CalibrateFromAPathThatIsNotUtf8WritesTheProfile) {
+  Synth("s", 60, "left");
+  const std::string input = P("x\xff.csv");
+  ASSERT_TRUE(io::WriteFile(input, Slurp(P("s/joints3d.csv"))).ok());
+  const Result r =
+      Run({"calibrate", "--from-3d", input, "--hand", "left", "--output", P("p.json")});
+  ASSERT_EQ(r.code, 0) << r.err;
+  absl::StatusOr<HandProfile> est = io::ReadProfileJson(P("p.json"));
+  ASSERT_TRUE(est.ok()) << est.status();
+  EXPECT_EQ(est->handedness, Handedness::kLeft);
+  EXPECT_THAT(Slurp(P("p.json")), HasSubstr("x\xEF\xBF\xBD.csv"));  // U+FFFD for the 0xFF
+}
+
 TEST_F(Cli, CalibrateFrom2DReportsWhatItEstimated) {
   Synth("s", 150, "right", "1");
   absl::StatusOr<HandProfile> truth = io::ReadProfileJson(P("s/profile.json"));

@@ -26,8 +26,9 @@ absl::StatusOr<HandProfile> ParseProfileJson(absl::string_view content, absl::st
 absl::StatusOr<HandProfile> ReadProfileJson(const std::string& path);
 
 // The JSON text of `profile`; `comment`, if not empty, is stored alongside
-// (e.g. where the profile came from). Reading it back gives `profile` to
-// within 1e-12 relative (12 significant digits).
+// (e.g. where the profile came from; bytes of it that are not valid UTF-8,
+// as a file path may hold, are written as U+FFFD). Reading it back gives
+// `profile` to within 1e-12 relative (12 significant digits).
 std::string FormatProfileJson(const HandProfile& profile, absl::string_view comment = "");
 // Atomic replace (see WriteFile).
 absl::Status WriteProfileJson(const std::string& path, const HandProfile& profile,
