@@ -261,6 +261,21 @@ TEST_F(Cli, ProjectRefusesAJointBehindTheCamera) {
   EXPECT_THAT(r.err, HasSubstr("behind the camera"));
 }
 
+// A joint just in front of the camera (z a denormal) has a projection that
+// overflows: refused like one behind it, not written as inf.
+TEST_F(Cli, ProjectRefusesAProjectionThatIsNotFinite) {
+  Synth("s", 3, "right", "0");
+  const std::string csv = Slurp(P("s/joints3d.csv"));
+  const int line = 1 + static_cast<int>(std::count(csv.begin(), csv.end(), '\n'));  // the new row
+  std::ofstream(P("tiny_z.csv")) << csv << "3,0,1,1,1e-318\n";
+  const Result r = Run({"project", "--camera", P("s/camera.json"), "--input", P("tiny_z.csv"),
+                        "--output", P("o.csv")});
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_THAT(r.err, HasSubstr(P("tiny_z.csv") + ": frame 3 (from line " + std::to_string(line)));
+  EXPECT_THAT(r.err, HasSubstr("not finite"));
+  EXPECT_FALSE(std::filesystem::exists(P("o.csv")));
+}
+
 // ---- lift ----
 
 TEST_F(Cli, LiftWritesAll21JointsForEveryFrame) {

@@ -21,8 +21,9 @@ Projects every joint of IN3D.csv (frame,joint,x_mm,y_mm,z_mm; camera frame)
 with the intrinsics of CAM.json and writes frame,joint,u_px,v_px.
   --sigma PX  Gaussian noise added to each coordinate, pixels (default 0)
   --seed S    noise seed: the same seed gives the same file (default 1)
-A joint at or behind the camera (z <= 0) has no projection: an error naming
-its line. Exit codes: 0 ok, 1 bad input, 2 usage error.
+A joint at or behind the camera (z <= 0), or one whose projection is not a
+finite pixel (z tiny against x, y), has no projection: an error naming its
+frame's line. Exit codes: 0 ok, 1 bad input, 2 usage error.
 )";
 
 int Run(const std::vector<std::string>& args);
@@ -64,6 +65,15 @@ int Run(const std::vector<std::string>& args) {
                              " mm); it has no projection")));
       }
       Eigen::Vector2d px = camera->Project(p);
+      // A joint just in front of the camera (or far off its axis) can
+      // project beyond double's range: no pixel to write either.
+      if (!px.allFinite()) {
+        return DataError(kCommand,
+                         absl::InvalidArgumentError(absl::StrCat(
+                             *input, ": frame ", f.frame, " (from line ", f.line, "): joint ",
+                             JointName(j), " at (", p.x() * 1000, ", ", p.y() * 1000, ", ",
+                             p.z() * 1000, ") mm projects to a pixel that is not finite")));
+      }
       if (*sigma > 0) px += Eigen::Vector2d(noise(rng), noise(rng));
       out[i].keypoints.Set(j, px);
     }
