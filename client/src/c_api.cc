@@ -33,32 +33,59 @@ namespace {
 using handlift::client::Client;
 using handlift::client::Pose;
 
+// hl_last_error()'s text: `last_error`, or, when set by an exception
+// handler, `fixed_error` (a buffer in thread storage: reporting an exception,
+// out of memory in particular, must not allocate, or a second exception
+// would escape into C).
 thread_local std::string last_error;
+thread_local char fixed_error[512];
+thread_local bool error_is_fixed = false;
 
 hl_status Fail(hl_status code, std::string message) {
-  last_error = std::move(message);
+  last_error = std::move(message);  // a move: cannot throw
+  error_is_fixed = false;
+  return code;
+}
+
+void ClearError() noexcept {
+  last_error.clear();  // keeps the capacity: never allocates
+  error_is_fixed = false;
+}
+
+// "<fn>: <what>" into fixed_error, truncated to fit; allocates nothing.
+hl_status FailFixed(hl_status code, const char* fn, const char* what) noexcept {
+  size_t n = 0;
+  for (const char* part : {fn, ": ", what}) {
+    for (const char* c = part; c != nullptr && *c != '\0' && n + 1 < sizeof(fixed_error); ++c) {
+      fixed_error[n++] = *c;
+    }
+  }
+  fixed_error[n] = '\0';
+  last_error.clear();
+  error_is_fixed = true;
   return code;
 }
 
 hl_status FromGrpc(const grpc::Status& s) {
   if (s.ok()) {
-    last_error.clear();
+    ClearError();
     return HL_OK;
   }
   return Fail(static_cast<hl_status>(s.error_code()), s.error_message());
 }
 
-// Runs `body`, turning any escaping exception into HL_INTERNAL.
+// Runs `body`, turning any escaping exception into HL_RESOURCE_EXHAUSTED
+// (out of memory) or HL_INTERNAL, without allocating.
 template <typename F>
-hl_status Guard(const char* fn, F&& body) {
+hl_status Guard(const char* fn, F&& body) noexcept {
   try {
     return body();
   } catch (const std::bad_alloc&) {
-    return Fail(HL_RESOURCE_EXHAUSTED, std::string(fn) + ": out of memory");
+    return FailFixed(HL_RESOURCE_EXHAUSTED, fn, "out of memory");
   } catch (const std::exception& e) {
-    return Fail(HL_INTERNAL, std::string(fn) + ": " + e.what());
+    return FailFixed(HL_INTERNAL, fn, e.what());
   } catch (...) {
-    return Fail(HL_INTERNAL, std::string(fn) + ": unknown exception");
+    return FailFixed(HL_INTERNAL, fn, "unknown exception");
   }
 }
 
@@ -109,7 +136,7 @@ extern "C" {
 
 uint32_t hl_abi_version(void) { return HL_ABI_VERSION; }
 
-const char* hl_last_error(void) { return last_error.c_str(); }
+const char* hl_last_error(void) { return error_is_fixed ? fixed_error : last_error.c_str(); }
 
 const char* hl_status_name(hl_status status) {
   static const char* const kNames[] = {"OK",
@@ -305,7 +332,7 @@ hl_status hl_session_send(hl_session* session, const hl_frame* frame, uint64_t* 
                                               session->session->last_error().error_message());
     }
     if (seq_out != nullptr) *seq_out = seq;
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }
@@ -321,7 +348,7 @@ hl_status hl_session_poll(hl_session* session, hl_pose* pose, int32_t* got) {
       PoseToC(p, pose);
       *got = 1;
     }
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }
@@ -341,7 +368,7 @@ hl_status hl_session_wait(hl_session* session, hl_pose* pose, int32_t timeout_ms
       PoseToC(p, pose);
       *got = 1;
     }
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }
@@ -354,7 +381,7 @@ hl_status hl_session_get_rtt_stats(hl_session* session, hl_rtt_stats* out) {
     }
     const handlift::client::RttStats s = session->session->GetRttStats();
     *out = {s.samples, s.p50_us, s.p90_us, s.p99_us, s.max_us, s.mean_us, s.mean_server_us};
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }
@@ -376,7 +403,7 @@ hl_status hl_session_get_stats(hl_session* session, hl_session_stats* out) {
     out->reconnects = s.reconnects;
     out->sessions_reopened = s.sessions_reopened;
     out->state = static_cast<int32_t>(session->session->state());
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }
@@ -393,7 +420,7 @@ hl_status hl_session_id(hl_session* session, char* buf, size_t buf_size) {
                                        " bytes is too small for " + std::to_string(id.size() + 1));
     }
     std::memcpy(buf, id.c_str(), id.size() + 1);
-    last_error.clear();
+    ClearError();
     return HL_OK;
   });
 }

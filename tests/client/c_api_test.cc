@@ -11,8 +11,30 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+#include <new>
 #include <string>
 #include <thread>
+
+// While set on a thread, every allocation there fails: the C ABI's
+// out-of-memory path must then report without allocating (a second
+// bad_alloc from its handler would escape into C). Not under ASan, which
+// has its own operator new and would see malloc'd memory reach its delete.
+namespace {
+thread_local bool fail_allocations = false;
+}  // namespace
+
+#if defined(__SANITIZE_ADDRESS__)
+#define HANDLIFT_TEST_FAILING_NEW 0
+#else
+#define HANDLIFT_TEST_FAILING_NEW 1
+// (libstdc++'s operator delete is free(), so it is kept.)
+void* operator new(std::size_t n) {
+  if (fail_allocations) throw std::bad_alloc();
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+#endif
 
 namespace {
 
@@ -111,6 +133,43 @@ TEST(CApiTest, LastErrorIsPerThread) {
   t.join();
   EXPECT_EQ(other, "");
   EXPECT_THAT(hl_last_error(), HasSubstr("options is NULL"));
+}
+
+TEST(CApiTest, OutOfMemoryIsReportedWithoutAllocating) {
+  if (!HANDLIFT_TEST_FAILING_NEW) GTEST_SKIP() << "operator new is ASan's";
+  hl_client_options o;
+  hl_client_options_init(&o);
+  // Longer than std::string's inline buffer: copying it allocates.
+  o.target = "a-target-name-too-long-to-be-stored-inline.example:50051";
+  hl_client* client = reinterpret_cast<hl_client*>(0x1);
+  hl_status s = HL_OK;
+  bool threw = false;
+  fail_allocations = true;
+  try {
+    s = hl_client_connect(&o, &client);
+  } catch (...) {
+    threw = true;
+  }
+  fail_allocations = false;
+  ASSERT_FALSE(threw) << "an exception escaped the C ABI";
+  EXPECT_EQ(s, HL_RESOURCE_EXHAUSTED);
+  EXPECT_EQ(client, nullptr);
+  EXPECT_STREQ(hl_last_error(), "hl_client_connect: out of memory");
+  // The next call's message replaces it.
+  EXPECT_EQ(hl_client_connect(nullptr, &client), HL_INVALID_ARGUMENT);
+  EXPECT_THAT(hl_last_error(), HasSubstr("options is NULL"));
+  // Even the message of a bad argument needs memory: then the report is the
+  // out-of-memory one too, and the previous message is gone.
+  fail_allocations = true;
+  try {
+    s = hl_client_connect(nullptr, &client);
+  } catch (...) {
+    threw = true;
+  }
+  fail_allocations = false;
+  ASSERT_FALSE(threw) << "an exception escaped the C ABI";
+  EXPECT_EQ(s, HL_RESOURCE_EXHAUSTED);
+  EXPECT_STREQ(hl_last_error(), "hl_client_connect: out of memory");
 }
 
 TEST(CApiTest, SessionCallsRejectNullHandles) {

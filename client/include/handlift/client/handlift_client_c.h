@@ -15,7 +15,9 @@
  *  - Units as on the wire: pixels in, METRES and radians out, camera frame
  *    with OpenCV axes (x right, y down, z forward), MediaPipe joint order.
  *  - Thread-safety: all functions are thread-safe; hl_last_error() is per
- *    thread. No function throws or lets a C++ exception escape.
+ *    thread. No function throws or lets a C++ exception escape: running out
+ *    of memory is HL_RESOURCE_EXHAUSTED ("<function>: out of memory"), any
+ *    other C++ exception HL_INTERNAL; reporting either allocates nothing.
  *  - Strings passed in are copied; strings returned stay valid as stated.
  */
 #ifndef HANDLIFT_CLIENT_HANDLIFT_CLIENT_C_H_
