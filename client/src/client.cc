@@ -218,7 +218,9 @@ class SessionImpl final : public Session {
     }
     {
       std::lock_guard<std::mutex> lock(mu_);
-      state_ = SessionState::kClosed;
+      // A failed session stays failed (last_error() keeps saying why): an
+      // app that checks state() after Close() must still see the failure.
+      if (state_ != SessionState::kFailed) state_ = SessionState::kClosed;
       close_status_ = status;
       close_done_ = true;
     }

@@ -434,7 +434,10 @@ int Run(int argc, char** argv) {
     while (session->Poll(&p)) store(std::move(p));
   }
   report(true);
-  if (session->state() == SessionState::kFailed || failed) {
+  // Close() leaves a failed session kFailed, with its last_error(): a failure
+  // after the last frame was sent (e.g. the server expired the session while
+  // lifting it) is caught here.
+  if (failed || session->state() == SessionState::kFailed) {
     return Error("session failed: " + StatusText(session->last_error()));
   }
   if (!close_status.ok()) {

@@ -396,9 +396,34 @@ TEST_F(ClientIntegrationTest, ASessionTheRestartedServerDoesNotKnowFailsOrIsReop
       EXPECT_EQ(session->Send(fixture_.frames[0]), 0u);
       EXPECT_FALSE(session->WaitForPose(&pose, In(100ms)));  // returns at once
       EXPECT_TRUE(session->Close().ok());                    // nothing to close at the server
-      EXPECT_EQ(session->state(), SessionState::kClosed);
+      // A failed session stays failed, with its error, after Close().
+      EXPECT_EQ(session->state(), SessionState::kFailed);
+      EXPECT_EQ(session->last_error().error_code(), grpc::StatusCode::NOT_FOUND);
     }
   }
+}
+
+// The server expires the session while a frame is being lifted (it ends
+// the stream with ABORTED): the session fails, and Close() leaves it failed
+// (an app or tool that checks state() after Close() must see the failure).
+TEST_F(ClientIntegrationTest, AFailedSessionStaysFailedAfterClose) {
+  SPAWN_OR_SKIP(server, "--idle-timeout=300ms", "--test-lift-delay=5s");
+  std::unique_ptr<Client> client = Connect(server->target());
+  std::unique_ptr<Session> session;
+  ASSERT_TRUE(client->OpenSession(TrackingOptions(), &session).ok());
+  ASSERT_NE(session->Send(fixture_.frames[0]), 0u);
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (session->state() != SessionState::kFailed && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(10ms);
+  }
+  ASSERT_EQ(session->state(), SessionState::kFailed);
+  EXPECT_EQ(session->last_error().error_code(), grpc::StatusCode::ABORTED);
+  EXPECT_THAT(session->last_error().error_message(), HasSubstr("expired"));
+  EXPECT_TRUE(session->Close().ok());  // already gone at the server
+  EXPECT_EQ(session->state(), SessionState::kFailed);
+  EXPECT_EQ(session->last_error().error_code(), grpc::StatusCode::ABORTED);
+  EXPECT_TRUE(session->Close().ok());  // idempotent
+  EXPECT_EQ(session->state(), SessionState::kFailed);
 }
 
 TEST_F(ClientIntegrationTest, GivesUpAfterMaxAttempts) {
@@ -422,6 +447,9 @@ TEST_F(ClientIntegrationTest, GivesUpAfterMaxAttempts) {
   ASSERT_EQ(session->state(), SessionState::kFailed);
   EXPECT_THAT(session->last_error().error_message(), HasSubstr("gave up reconnecting after 3"));
   EXPECT_EQ(session->Send(fixture_.frames[0]), 0u);
+  session->Close();  // the server is unreachable: its status does not matter
+  EXPECT_EQ(session->state(), SessionState::kFailed);
+  EXPECT_THAT(session->last_error().error_message(), HasSubstr("gave up reconnecting after 3"));
 }
 
 TEST_F(ClientIntegrationTest, CloseWaitsForTheAnswersOfFramesInFlight) {

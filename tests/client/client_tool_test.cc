@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <regex>
@@ -131,6 +132,37 @@ TEST_F(ClientToolTest, OutputEqualsHandliftLiftSequenceInLockStepAndAt60Hz) {
     EXPECT_GT(std::stod(m[1]), 0.0);
     EXPECT_GE(std::stod(m[2]), std::stod(m[1]));
     ExpectSameLift(reference, streamed);
+  }
+}
+
+// The session fails after the last frame was sent (the server expires it
+// while the frame is being lifted): the tool must say so and exit 1, not
+// write a partial output and exit 0.
+TEST_F(ClientToolTest, ASessionThatFailsAfterTheLastFrameExitsOne) {
+  std::string error;
+  std::unique_ptr<SpawnedServer> expiring =
+      SpawnedServer::Start({"--idle-timeout=300ms", "--test-lift-delay=3s"}, &error);
+  ASSERT_NE(expiring, nullptr) << error;
+  const std::string input = dir_ + "/one_frame.csv", output = dir_ + "/out.csv";
+  {
+    std::istringstream all(Slurp(DataPath("keypoints2d.csv")));
+    std::ofstream f(input);
+    std::string line;
+    for (int i = 0; i < 22 && std::getline(all, line); ++i) f << line << "\n";  // header + frame 0
+  }
+  for (const char* rate : {"60", "0"}) {
+    SCOPED_TRACE(std::string("--rate ") + rate);
+    std::remove(output.c_str());
+    std::string out;
+    EXPECT_EQ(RunCommand({ClientToolBinary(), "--target", expiring->target(), "--camera",
+                          DataPath("camera.json"), "--input", input, "--output", output, "--hand",
+                          "right", "--profile", DataPath("profile.json"), "--rate", rate},
+                         60s, &out),
+              1)
+        << out;
+    EXPECT_THAT(out, HasSubstr("session failed: ABORTED"));
+    EXPECT_THAT(out, HasSubstr("expired"));
+    EXPECT_FALSE(std::ifstream(output).good()) << "an output was written";
   }
 }
 

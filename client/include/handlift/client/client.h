@@ -202,8 +202,8 @@ enum class SessionState {
   kConnecting,    // first stream being set up
   kStreaming,     // a stream is attached
   kReconnecting,  // stream lost; retrying with backoff (Send() still works)
-  kClosed,        // Close() done
-  kFailed,        // gave up; last_error() says why
+  kClosed,        // Close() done on a session that had not failed
+  kFailed,        // gave up; last_error() says why. Final: Close() keeps it
 };
 
 // A session: one tracked hand of one camera. Thread-safe: Send(), Poll(),
@@ -238,6 +238,9 @@ class Session {
   // waits up to close_timeout for the answers (delivered as usual), then
   // closes the session on the server. Blocks; idempotent (later calls return
   // the first result). Poses already queued stay pollable afterwards.
+  // Afterwards state() is kClosed, or kFailed if the session had failed
+  // (a failed session stays failed; last_error() is kept). The returned
+  // status is Close()'s own (OK when the server no longer has the session).
   // FAILED_PRECONDITION if called from the on_pose callback.
   virtual grpc::Status Close() = 0;
 };

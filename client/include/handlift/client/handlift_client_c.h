@@ -204,7 +204,8 @@ HL_API hl_status hl_session_get_stats(hl_session* session, hl_session_stats* out
  * does not fit (ids are 24 characters). */
 HL_API hl_status hl_session_id(hl_session* session, char* buf, size_t buf_size);
 /* Clean close (see Session::Close); idempotent. The handle stays valid
- * (polling still works) until hl_session_destroy. */
+ * (polling still works) until hl_session_destroy. A session that had failed
+ * stays HL_STATE_FAILED afterwards; any other is HL_STATE_CLOSED. */
 HL_API hl_status hl_session_close(hl_session* session);
 /* Closes if needed and frees. NULL is fine. */
 HL_API void hl_session_destroy(hl_session* session);
