@@ -315,16 +315,15 @@ class SessionImpl final : public Session {
       if (verdict == Verdict::kSessionLost) {
         grpc::Status s = Reopen();
         if (!s.ok()) {
-          std::lock_guard<std::mutex> lock(mu_);
-          last_error_ = s;
           // Reopen failures are retried like stream failures; a fatal one
-          // (e.g. INVALID_ARGUMENT) cannot get better.
+          // (e.g. INVALID_ARGUMENT, RESOURCE_EXHAUSTED) cannot get better.
+          // Fail() also wakes the app's waiters.
           if (Classify(s) == Verdict::kFatal) {
-            session_lost_ = true;
-            state_ = SessionState::kFailed;
-            stopped_.store(true, std::memory_order_release);
+            Fail(s, /*session_lost=*/true);
             break;
           }
+          std::lock_guard<std::mutex> lock(mu_);
+          last_error_ = s;
         }
       }
     }

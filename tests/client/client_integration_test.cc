@@ -403,6 +403,45 @@ TEST_F(ClientIntegrationTest, ASessionTheRestartedServerDoesNotKnowFailsOrIsReop
   }
 }
 
+// A session that is lost and whose reopen fails fatally (the new server is
+// full: RESOURCE_EXHAUSTED) fails, and an app blocked in WaitForPose() is
+// woken by that, not left waiting out its deadline. Deterministic: the proxy
+// moves the client to a second server whose one session slot is taken.
+TEST_F(ClientIntegrationTest, AFatalReopenFailureWakesAWaiter) {
+  SPAWN_OR_SKIP(first);
+  std::string error;
+  std::unique_ptr<SpawnedServer> full = SpawnedServer::Start({"--max-sessions=1"}, &error);
+  ASSERT_NE(full, nullptr) << error;
+  std::unique_ptr<Client> other = Connect(full->target());
+  std::unique_ptr<Session> occupant;
+  ASSERT_TRUE(other->OpenSession(TrackingOptions(), &occupant).ok());
+
+  Proxy proxy(first->port());
+  BackoffPolicy slow;  // the waiter below is waiting before the session fails
+  slow.initial = slow.max = 300ms;
+  slow.jitter = 0;
+  std::unique_ptr<Client> client = Connect("127.0.0.1:" + std::to_string(proxy.port()), slow);
+  SessionOptions o = TrackingOptions();
+  o.reopen_lost_session = true;
+  std::unique_ptr<Session> session;
+  ASSERT_TRUE(client->OpenSession(o, &session).ok());
+  Pose pose;
+  ASSERT_TRUE(SendAndWait(session.get(), 0, &pose));
+
+  proxy.SetBackend(full->port());  // a server that does not know the session
+  proxy.KillConnections();
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(session->WaitForPose(&pose, In(20s)));
+  const double waited_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(waited_s, 10.0) << "WaitForPose was not woken by the failure";
+  EXPECT_EQ(session->state(), SessionState::kFailed);
+  EXPECT_EQ(session->last_error().error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED)
+      << session->last_error().error_message();
+  EXPECT_EQ(session->Send(fixture_.frames[1]), 0u);
+  EXPECT_TRUE(occupant->Close().ok());
+}
+
 // The server expires the session while a frame is being lifted (it ends
 // the stream with ABORTED): the session fails, and Close() leaves it failed
 // (an app or tool that checks state() after Close() must see the failure).
