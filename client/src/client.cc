@@ -15,7 +15,9 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <new>
 #include <random>
+#include <string>
 #include <thread>
 #include <utility>
 
@@ -116,6 +118,15 @@ class SessionImpl final : public Session {
 
   void Start() {
     supervisor_ = std::thread([this] { Supervise(); });
+  }
+
+  // For OpenSession() when Start() failed: the session ends here without an
+  // RPC (the caller closes it at the server).
+  void DiscardUnstarted() {
+    std::lock_guard<std::mutex> lock(mu_);
+    close_started_ = close_done_ = closing_ = true;
+    stopped_.store(true, std::memory_order_release);
+    state_ = SessionState::kClosed;
   }
 
   uint64_t Send(const Frame& frame) override {
@@ -607,18 +618,15 @@ class ClientImpl final : public Client {
   grpc::Status OpenSession(const SessionOptions& options,
                            std::unique_ptr<Session>* session) override {
     if (session == nullptr) return Invalid("session: must not be null");
-    if (options.close_timeout.count() < 0) return Invalid("close_timeout: must be >= 0");
-    v1::OpenSessionRequest req;
-    if (grpc::Status s = internal::OpenRequestFromOptions(options, &req); !s.ok()) return s;
-    grpc::ClientContext ctx;
-    SetDeadline(&ctx, conn_->options.rpc_timeout);
-    v1::OpenSessionResponse resp;
-    grpc::Status s = conn_->stub->OpenSession(&ctx, req, &resp);
-    if (!s.ok()) return s;
-    auto impl = std::make_unique<SessionImpl>(conn_, options, std::move(req), resp);
-    impl->Start();
-    *session = std::move(impl);
-    return grpc::Status::OK;
+    try {
+      return OpenSessionOrThrow(options, session);
+    } catch (const std::bad_alloc&) {
+      // Short enough to be stored without allocating.
+      return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "out of memory");
+    } catch (const std::exception& e) {
+      return grpc::Status(grpc::StatusCode::INTERNAL,
+                          std::string("cannot start the session: ") + e.what());
+    }
   }
 
   grpc::Status CheckHealth(bool* serving, const std::string& service) override {
@@ -637,6 +645,67 @@ class ClientImpl final : public Client {
   const ClientOptions& options() const override { return conn_->options; }
 
  private:
+  // What the session's own buffers and waits can take (the server checks
+  // the rest); checked before any RPC.
+  static grpc::Status CheckSessionOptions(const SessionOptions& o) {
+    if (o.close_timeout.count() < 0) return Invalid("close_timeout: must be >= 0");
+    if (o.close_timeout > kMaxCloseTimeout) {
+      return Invalid("close_timeout: must be at most " + std::to_string(kMaxCloseTimeout.count()) +
+                     " ms, got " + std::to_string(o.close_timeout.count()));
+    }
+    if (o.rtt_window > kMaxRttWindow) {
+      return Invalid("rtt_window: must be at most " + std::to_string(kMaxRttWindow) +
+                     " poses, got " + std::to_string(o.rtt_window));
+    }
+    if (o.poll_queue_capacity > kMaxPollQueueCapacity) {
+      return Invalid("poll_queue_capacity: must be at most " +
+                     std::to_string(kMaxPollQueueCapacity) + " poses, got " +
+                     std::to_string(o.poll_queue_capacity));
+    }
+    return grpc::Status::OK;
+  }
+
+  // Best effort, never throws: the server drops the session (else it holds
+  // one of its --max-sessions slots until the idle expiry).
+  void CloseOnServer(const std::string& id, const std::string& token) noexcept {
+    try {
+      grpc::ClientContext ctx;
+      SetDeadline(&ctx, conn_->options.rpc_timeout);
+      v1::CloseSessionRequest req;
+      req.set_session_id(id);
+      req.set_resume_token(token);
+      v1::CloseSessionResponse resp;
+      conn_->stub->CloseSession(&ctx, req, &resp);
+    } catch (...) {
+    }
+  }
+
+  grpc::Status OpenSessionOrThrow(const SessionOptions& options,
+                                  std::unique_ptr<Session>* session) {
+    if (grpc::Status s = CheckSessionOptions(options); !s.ok()) return s;
+    v1::OpenSessionRequest req;
+    if (grpc::Status s = internal::OpenRequestFromOptions(options, &req); !s.ok()) return s;
+    grpc::ClientContext ctx;
+    SetDeadline(&ctx, conn_->options.rpc_timeout);
+    v1::OpenSessionResponse resp;
+    grpc::Status s = conn_->stub->OpenSession(&ctx, req, &resp);
+    if (!s.ok()) return s;
+    // The server holds the session from here on: if it cannot be started
+    // here, close it there before reporting.
+    std::unique_ptr<SessionImpl> impl;
+    try {
+      impl = std::make_unique<SessionImpl>(conn_, options, std::move(req), resp);
+      impl->Start();
+    } catch (...) {
+      if (impl != nullptr) impl->DiscardUnstarted();
+      impl.reset();
+      CloseOnServer(resp.session_id(), resp.resume_token());
+      throw;
+    }
+    *session = std::move(impl);
+    return grpc::Status::OK;
+  }
+
   std::shared_ptr<Connection> conn_;
 };
 

@@ -262,8 +262,8 @@ int Run(int argc, char** argv) {
     sopts.calibration.known_kappa_index_m = k / 1000.0;
   }
   sopts.user_id = flags->Get("user");
-  // The summary's RTT figures cover the whole run (set below, once the
-  // input's length is known).
+  // The summary's RTT figures cover the whole run, or its last kMaxRttWindow
+  // poses (set below, once the input's length is known).
   sopts.rtt_window = 1024;
   const bool quiet = flags->Has("quiet");
   const bool strict = flags->Has("strict");
@@ -287,7 +287,7 @@ int Run(int argc, char** argv) {
   if (grpc::Status s = ReadKeypoints2DCsv(input, /*require_11=*/true, &frames); !s.ok()) {
     return Error(s.error_message());
   }
-  sopts.rtt_window = std::max<size_t>(sopts.rtt_window, frames.size());
+  sopts.rtt_window = std::min(kMaxRttWindow, std::max<size_t>(sopts.rtt_window, frames.size()));
   std::map<int64_t, const JointFrame*> truth_by_frame;
   std::vector<JointFrame> truth;
   if (flags->Has("truth")) {

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <mutex>
 #include <thread>
@@ -254,6 +255,75 @@ TEST_F(ClientIntegrationTest, ServerErrorsArePreciseAndTheSessionSurvives) {
   ASSERT_TRUE(SendAndWait(session.get(), 1, &pose));
   EXPECT_TRUE(pose.ok()) << pose.status_message;
   EXPECT_EQ(session->GetStats().poses_failed, 1u);
+  EXPECT_TRUE(session->Close().ok());
+}
+
+// Options the client cannot honour (absurd buffer sizes) are refused before
+// any RPC, naming the field; nothing throws, and no session is left open at
+// the server (with --max-sessions 1 a normal open still succeeds after).
+TEST_F(ClientIntegrationTest, UnusableSessionOptionsAreRefusedBeforeTheServerOpensASession) {
+  SPAWN_OR_SKIP(server, "--max-sessions=1");
+  std::unique_ptr<Client> client = Connect(server->target());
+  struct Case {
+    const char* field;
+    void (*edit)(SessionOptions*);
+  } cases[] = {
+      {"rtt_window", [](SessionOptions* o) { o->rtt_window = SIZE_MAX; }},
+      {"rtt_window", [](SessionOptions* o) { o->rtt_window = 0xFFFFFFFFu; }},
+      {"poll_queue_capacity", [](SessionOptions* o) { o->poll_queue_capacity = SIZE_MAX; }},
+      {"close_timeout", [](SessionOptions* o) { o->close_timeout = std::chrono::hours(10); }},
+      {"rtt_window", [](SessionOptions* o) { o->rtt_window = kMaxRttWindow + 1; }},
+      {"poll_queue_capacity",
+       [](SessionOptions* o) { o->poll_queue_capacity = kMaxPollQueueCapacity + 1; }},
+      {"close_timeout", [](SessionOptions* o) { o->close_timeout = kMaxCloseTimeout + 1ms; }},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.field);
+    SessionOptions o = TrackingOptions();
+    c.edit(&o);
+    std::unique_ptr<Session> session;
+    grpc::Status s;
+    EXPECT_NO_THROW(s = client->OpenSession(o, &session));
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+    EXPECT_THAT(s.error_message(), HasSubstr(c.field));
+    EXPECT_EQ(session, nullptr);
+  }
+
+  // The C ABI's uint32 fields, as an app would fill them.
+  hl_client_options co;
+  hl_client_options_init(&co);
+  const std::string target = server->target();
+  co.target = target.c_str();
+  hl_client* c_client = nullptr;
+  ASSERT_EQ(hl_client_connect(&co, &c_client), HL_OK) << hl_last_error();
+  hl_session_config sc;
+  hl_session_config_init(&sc);
+  sc.fx = fixture_.camera.fx;
+  sc.fy = fixture_.camera.fy;
+  sc.cx = fixture_.camera.cx;
+  sc.cy = fixture_.camera.cy;
+  sc.rtt_window = 0xFFFFFFFFu;
+  hl_session* c_session = nullptr;
+  EXPECT_EQ(hl_session_open(c_client, &sc, &c_session), HL_INVALID_ARGUMENT);
+  EXPECT_THAT(hl_last_error(), HasSubstr("rtt_window"));
+  EXPECT_EQ(c_session, nullptr);
+  hl_client_destroy(c_client);
+
+  // No session was leaked at the server: its only slot is free.
+  std::unique_ptr<Session> session;
+  grpc::Status s = client->OpenSession(TrackingOptions(), &session);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  Pose pose;
+  EXPECT_TRUE(SendAndWait(session.get(), 0, &pose));
+  EXPECT_TRUE(session->Close().ok());
+  // The limits themselves are accepted.
+  SessionOptions largest = TrackingOptions();
+  largest.rtt_window = kMaxRttWindow;
+  largest.poll_queue_capacity = kMaxPollQueueCapacity;
+  largest.close_timeout = kMaxCloseTimeout;
+  s = client->OpenSession(largest, &session);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_TRUE(SendAndWait(session.get(), 1, &pose));
   EXPECT_TRUE(session->Close().ok());
 }
 

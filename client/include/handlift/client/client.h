@@ -140,6 +140,13 @@ struct Pose {
   std::chrono::nanoseconds rtt{0};
 };
 
+// The largest SessionOptions buffers and wait OpenSession() accepts (a larger
+// value is INVALID_ARGUMENT naming the field, before any RPC): the poll queue
+// holds whole poses (about 1 KiB each), the RTT window 16 bytes per pose.
+inline constexpr size_t kMaxPollQueueCapacity = size_t{1} << 16;         // poses
+inline constexpr size_t kMaxRttWindow = size_t{1} << 20;                 // poses, 16 MiB
+inline constexpr std::chrono::milliseconds kMaxCloseTimeout{3'600'000};  // 1 h
+
 struct SessionOptions {
   CameraIntrinsics camera;  // required: fx, fy > 0
   Hand hand = Hand::kRight;
@@ -157,10 +164,13 @@ struct SessionOptions {
   // (Send() is fine).
   std::function<void(const Pose&)> on_pose;
   // Poll queue bound; when full the oldest pose is discarded (counted).
+  // At most kMaxPollQueueCapacity; 0 is taken as 1.
   size_t poll_queue_capacity = 256;
-  // RTT statistics cover the last `rtt_window` poses.
+  // RTT statistics cover the last `rtt_window` poses. At most kMaxRttWindow;
+  // 0 is taken as 1.
   size_t rtt_window = 1024;
   // Close() waits this long for the server to answer frames already sent.
+  // In [0, kMaxCloseTimeout].
   std::chrono::milliseconds close_timeout{2000};
   // When the server no longer knows the session (NOT_FOUND on resume, e.g.
   // after a server restart), open a new one with these options instead of
@@ -258,7 +268,11 @@ class Client {
 
   // Opens a session and starts streaming (the stream attaches in the
   // background). Errors are the server's (INVALID_ARGUMENT naming the field,
-  // RESOURCE_EXHAUSTED, UNAVAILABLE, ...), or DEADLINE_EXCEEDED.
+  // RESOURCE_EXHAUSTED, UNAVAILABLE, ...), or DEADLINE_EXCEEDED; options the
+  // client itself cannot use (see the SessionOptions limits) are
+  // INVALID_ARGUMENT naming the field, before any RPC. If the session cannot
+  // be started once the server opened it (out of memory: RESOURCE_EXHAUSTED;
+  // no thread: INTERNAL), it is closed at the server again. Nothing throws.
   virtual grpc::Status OpenSession(const SessionOptions& options,
                                    std::unique_ptr<Session>* session) = 0;
 

@@ -112,9 +112,9 @@ typedef struct hl_session_config {
   double known_kappa_index_m;    /* wrist -> index MCP, metres; 0 = unknown */
   hl_pose_callback on_pose;      /* optional; when set, poses bypass the poll queue */
   void* user_data;               /* passed to on_pose */
-  uint32_t poll_queue_capacity;  /* default 256 */
-  uint32_t rtt_window;           /* default 1024 */
-  int32_t close_timeout_ms;      /* default 2000 */
+  uint32_t poll_queue_capacity;  /* default 256; at most 65536 */
+  uint32_t rtt_window;           /* default 1024; at most 1048576 */
+  int32_t close_timeout_ms;      /* default 2000; 0..3600000 */
   int32_t reopen_lost_session;   /* 1: open a new session if the server lost it */
 } hl_session_config;
 
