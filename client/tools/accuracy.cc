@@ -43,6 +43,19 @@ double Accuracy::Auc(bool aligned) const {
   return area / (ThresholdMm(kThresholds - 1) - ThresholdMm(0));
 }
 
+TruthScore::TruthScore(const std::vector<JointFrame>& truth) {
+  for (const JointFrame& t : truth) by_frame_[t.frame] = &t;
+}
+
+void TruthScore::Lifted(int64_t frame, const std::array<Vec3, kNumJoints>& joints_m) {
+  const auto it = by_frame_.find(frame);
+  if (it != by_frame_.end()) accuracy_.AddFrame(joints_m, it->second->joints_m);
+}
+
+void TruthScore::NotLifted(int64_t frame) {
+  if (HasTruth(frame)) accuracy_.AddMissingFrame();
+}
+
 double Accuracy::MeanErrorMm(bool aligned) const {
   if (lifted_ == 0) return 0;
   return (aligned ? sum_aligned_mm_ : sum_unaligned_mm_) / (lifted_ * (kNumJoints - 1.0));

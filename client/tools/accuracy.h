@@ -9,8 +9,11 @@
 
 #include <array>
 #include <cstdint>
+#include <map>
+#include <vector>
 
 #include "handlift/client/client.h"
+#include "tool_files.h"
 
 namespace handlift::client::tool {
 
@@ -33,6 +36,26 @@ class Accuracy {
   int lifted_ = 0, missing_ = 0;
   std::array<int64_t, kThresholds> within_aligned_{}, within_unaligned_{};
   double sum_aligned_mm_ = 0, sum_unaligned_mm_ = 0;
+};
+
+// A run's accuracy against ground truth that may cover only some of its
+// frames: a frame the truth has scores its pose's errors, or 20 misses when
+// it has no lifted pose (the lift failed, or no answer came); a frame the
+// truth does not have is not scored at all, lifted or not.
+class TruthScore {
+ public:
+  TruthScore() = default;
+  // Keeps pointers into `truth`, which must outlive this.
+  explicit TruthScore(const std::vector<JointFrame>& truth);
+
+  bool HasTruth(int64_t frame) const { return by_frame_.count(frame) > 0; }
+  void Lifted(int64_t frame, const std::array<Vec3, kNumJoints>& joints_m);
+  void NotLifted(int64_t frame);
+  const Accuracy& accuracy() const { return accuracy_; }
+
+ private:
+  std::map<int64_t, const JointFrame*> by_frame_;
+  Accuracy accuracy_;
 };
 
 }  // namespace handlift::client::tool

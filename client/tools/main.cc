@@ -288,14 +288,14 @@ int Run(int argc, char** argv) {
     return Error(s.error_message());
   }
   sopts.rtt_window = std::min(kMaxRttWindow, std::max<size_t>(sopts.rtt_window, frames.size()));
-  std::map<int64_t, const JointFrame*> truth_by_frame;
   std::vector<JointFrame> truth;
+  TruthScore score;  // frames the truth does not cover are not scored
   if (flags->Has("truth")) {
     if (grpc::Status s = ReadJoints3DCsv(flags->Get("truth"), /*require_all=*/true, &truth);
         !s.ok()) {
       return Error(s.error_message());
     }
-    for (const JointFrame& t : truth) truth_by_frame[t.frame] = &t;
+    score = TruthScore(truth);
   }
 
   std::unique_ptr<Client> client;
@@ -318,7 +318,7 @@ int Run(int argc, char** argv) {
   // seq (1-based, in send order) -> index into `frames`.
   std::vector<std::optional<Pose>> poses(frames.size());
   std::map<uint64_t, size_t> index_of_seq;
-  Accuracy accuracy;
+  const Accuracy& accuracy = score.accuracy();
   Pose last;
   bool have_last = false;
   uint64_t newest_answered = 0;
@@ -326,10 +326,7 @@ int Run(int argc, char** argv) {
     auto it = index_of_seq.find(p.seq);
     if (it == index_of_seq.end()) return;
     const size_t i = it->second;
-    if (p.ok()) {
-      auto t = truth_by_frame.find(frames[i].frame);
-      if (t != truth_by_frame.end()) accuracy.AddFrame(p.joints_m, t->second->joints_m);
-    }
+    if (p.ok()) score.Lifted(frames[i].frame, p.joints_m);
     last = p;
     have_last = true;
     newest_answered = std::max(newest_answered, p.seq);
@@ -451,7 +448,7 @@ int Run(int argc, char** argv) {
   for (size_t i = 0; i < frames.size(); ++i) {
     if (!poses[i]) {
       ++unanswered;
-      accuracy.AddMissingFrame();
+      score.NotLifted(frames[i].frame);
       continue;
     }
     const Pose& p = *poses[i];
@@ -461,7 +458,7 @@ int Run(int argc, char** argv) {
                      static_cast<long long>(frames[i].frame), p.status_message.c_str());
       }
       ++lift_failed;
-      if (truth_by_frame.count(frames[i].frame)) accuracy.AddMissingFrame();
+      score.NotLifted(frames[i].frame);
       continue;
     }
     JointFrame jf;

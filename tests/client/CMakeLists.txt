@@ -1,7 +1,8 @@
 # Client tests: unit tests of the client's parts (slot, RTT, backoff, C ABI
-# error paths, the tool's file readers), integration tests against the
-# handlift-server binary (skipped when it is not built), the tool's
-# equality with `handlift lift --sequence`, and the installed package.
+# error paths, the tool's file readers and --truth scoring), integration
+# tests against the handlift-server binary (skipped when it is not built),
+# the tool's equality with `handlift lift --sequence`, and the installed
+# package.
 set(HANDLIFT_CLIENT_TEST_DEFS HANDLIFT_CLIENT_BINARY="$<TARGET_FILE:handlift-client>")
 if(TARGET handlift-server)
   list(APPEND HANDLIFT_CLIENT_TEST_DEFS HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>")
@@ -25,6 +26,7 @@ foreach(t client_rtt_stats_test client_backoff_test)
   target_include_directories(${t} PRIVATE ${HANDLIFT_CLIENT_SRC})
 endforeach()
 handlift_add_test(client_c_api_test SOURCES c_api_test.cc LIBS handlift_client)
+handlift_add_test(client_accuracy_test SOURCES accuracy_test.cc LIBS handlift_client_tool_lib)
 # Compares with handlift_io and with the server's proto conversion.
 if(TARGET handlift_server_lib)
   handlift_add_test(client_tool_files_test SOURCES tool_files_test.cc
