@@ -1,6 +1,7 @@
 #include "handlift/core/hand_profile.h"
 
 #include <cmath>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 
@@ -20,6 +21,34 @@ absl::Status CheckRange(absl::string_view name, double lo, double hi) {
 }
 
 }  // namespace
+
+absl::Status CheckProfileLength(absl::string_view field, double v) {
+  if (!Finite(v) || v <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(field, " must be finite and > 0, got ", v));
+  }
+  if (v > kMaxProfileLengthM) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " must be at most ", kMaxProfileLengthM, " m, got ", v,
+                     " (millimetres? profile lengths are in metres)"));
+  }
+  if (v < kMinProfileLengthM) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " must be at least ", kMinProfileLengthM, " m (1 mm), got ", v));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckProfileOffset(absl::string_view field, double v) {
+  if (!Finite(v)) {
+    return absl::InvalidArgumentError(absl::StrCat(field, " must be finite, got ", v));
+  }
+  if (std::abs(v) > kMaxProfileLengthM) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " must be within +-", kMaxProfileLengthM, " m, got ", v,
+                     " (millimetres? profile lengths are in metres)"));
+  }
+  return absl::OkStatus();
+}
 
 absl::Status ModelLimits::Validate() const {
   static constexpr const char* kFinger[] = {"thumb", "index", "middle", "ring", "pinky"};
@@ -88,15 +117,12 @@ HandProfile HandProfile::DefaultAdult(Handedness h) {
 }
 
 absl::Status HandProfile::Validate() const {
-  auto positive = [](absl::string_view name, double v) -> absl::Status {
-    if (!Finite(v) || v <= 0) {
-      return absl::InvalidArgumentError(absl::StrCat("profile.", name, " must be finite and > 0, got ", v));
-    }
-    return absl::OkStatus();
+  auto length = [](absl::string_view name, double v) {
+    return CheckProfileLength(absl::StrCat("profile.", name), v);
   };
-  if (auto s = positive("kappa_thumb", kappa_thumb); !s.ok()) return s;
-  if (auto s = positive("kappa_index", kappa_index); !s.ok()) return s;
-  if (auto s = positive("kappa_little", kappa_little); !s.ok()) return s;
+  if (auto s = length("kappa_thumb", kappa_thumb); !s.ok()) return s;
+  if (auto s = length("kappa_index", kappa_index); !s.ok()) return s;
+  if (auto s = length("kappa_little", kappa_little); !s.ok()) return s;
   if (!Finite(lambda) || !Finite(rho) || !(1 > lambda && lambda > rho && rho > 0)) {
     return absl::InvalidArgumentError(
         absl::StrCat("profile.lambda/rho must satisfy 1 > lambda > rho > 0, got lambda=", lambda,
@@ -111,7 +137,7 @@ absl::Status HandProfile::Validate() const {
     for (int k = 0; k < 3; ++k) {
       const std::string name = absl::StrCat("bone_length[", kFinger[f], "][", k, "]");
       if (k < NumBones(f)) {
-        if (auto s = positive(name, bone_length[f][k]); !s.ok()) return s;
+        if (auto s = length(name, bone_length[f][k]); !s.ok()) return s;
       } else if (bone_length[f][k] != 0) {
         return absl::InvalidArgumentError(absl::StrCat("profile.", name, " must be 0 (the thumb has 2 bones)"));
       }
@@ -122,8 +148,14 @@ absl::Status HandProfile::Validate() const {
     }
   }
   if (!thumb_cmc.allFinite()) return absl::InvalidArgumentError("profile.thumb_cmc must be finite");
-  if (!middle_mcp_offset.allFinite() || !ring_mcp_offset.allFinite()) {
-    return absl::InvalidArgumentError("profile.middle/ring_mcp_offset must be finite");
+  for (auto [name, offset] : {std::pair{"middle_mcp_offset", &middle_mcp_offset},
+                              std::pair{"ring_mcp_offset", &ring_mcp_offset}}) {
+    for (int i = 0; i < 2; ++i) {
+      if (auto s = CheckProfileOffset(absl::StrCat("profile.", name, "[", i, "]"), (*offset)[i]);
+          !s.ok()) {
+        return s;
+      }
+    }
   }
   if (thumb_cmc.norm() > 0.8 * kappa_index) {
     return absl::InvalidArgumentError("profile.thumb_cmc must lie within 0.8 kappa_index of the wrist");

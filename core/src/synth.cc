@@ -328,11 +328,13 @@ absl::Status ValidateOptions(const SynthOptions& o) {
       o.proportion_variation > 0.5) {
     return bad("proportion_variation", "within [0, 0.5]", o.proportion_variation);
   }
-  if (!std::isfinite(o.scale_min) || o.scale_min <= 0) {
-    return bad("scale_min", "finite and > 0", o.scale_min);
+  // Sizes whose every length stays within HandProfile's plausibility
+  // bounds (1 mm .. 0.5 m) at any proportion_variation.
+  if (!std::isfinite(o.scale_min) || o.scale_min < 0.2) {
+    return bad("scale_min", "finite and >= 0.2", o.scale_min);
   }
-  if (!std::isfinite(o.scale_max) || o.scale_max < o.scale_min) {
-    return bad("scale_max", "finite and >= scale_min", o.scale_max);
+  if (!std::isfinite(o.scale_max) || o.scale_max < o.scale_min || o.scale_max > 3) {
+    return bad("scale_max", "finite, >= scale_min and <= 3", o.scale_max);
   }
   if (o.handedness != Handedness::kRight && o.handedness != Handedness::kLeft) {
     return bad("handedness", "right or left", static_cast<int>(o.handedness));

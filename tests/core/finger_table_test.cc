@@ -4,6 +4,8 @@
 #include <limits>
 #include <numbers>
 #include <random>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -153,6 +155,54 @@ TEST(FingerTableTest, CacheSharesTablesAcrossHandSizes) {
   auto tb = GetHandTables(b);
   ASSERT_TRUE(ta.ok() && tb.ok());
   for (int f = 0; f < kNumFingers; ++f) EXPECT_EQ((*ta)->finger[f], (*tb)->finger[f]);
+}
+
+}  // namespace
+}  // namespace handlift
+
+namespace handlift {
+namespace {
+
+// Whatever HandProfile::Validate() accepts gets its tables (so a Lifter can
+// be created for it), and what the tables cannot be built for is refused by
+// Validate() naming the field: the extremes of the plausible lengths,
+// together, and just past them.
+TEST(FingerTableTest, EveryValidProfileGetsItsTables) {
+  std::vector<HandProfile> extremes;
+  for (int f = 0; f < kNumFingers; ++f) {
+    // One bone at the lower bound, the others at the upper: the smallest
+    // bone ratio a valid profile can have.
+    HandProfile p = HandProfile::DefaultAdult();
+    for (int k = 0; k < NumBones(f); ++k) p.bone_length[f][k] = kMaxProfileLengthM;
+    p.bone_length[f][NumBones(f) - 1] = kMinProfileLengthM;
+    extremes.push_back(p);
+  }
+  HandProfile tiny = HandProfile::DefaultAdult();
+  HandProfile huge = HandProfile::DefaultAdult();
+  for (int f = 0; f < kNumFingers; ++f) {
+    for (int k = 0; k < NumBones(f); ++k) {
+      tiny.bone_length[f][k] = kMinProfileLengthM;
+      huge.bone_length[f][k] = kMaxProfileLengthM;
+    }
+  }
+  extremes.push_back(tiny);
+  extremes.push_back(huge);
+  for (size_t i = 0; i < extremes.size(); ++i) {
+    ASSERT_TRUE(extremes[i].Validate().ok()) << i << ": " << extremes[i].Validate();
+    auto tables = GetHandTables(extremes[i]);
+    EXPECT_TRUE(tables.ok()) << i << ": " << tables.status();
+  }
+
+  // The profiles the tables were refused for (a ratio quantised to 0, a
+  // finger length that overflows) are refused by Validate() first.
+  HandProfile speck = HandProfile::DefaultAdult();
+  speck.bone_length[kThumb][1] = 1e-8;
+  EXPECT_FALSE(GetHandTables(speck).ok());
+  EXPECT_NE(speck.Validate().message().find("bone_length[thumb][1]"), std::string::npos);
+  HandProfile overflow = HandProfile::DefaultAdult();
+  for (int k = 0; k < 3; ++k) overflow.bone_length[kIndex][k] = 1e308;
+  EXPECT_FALSE(GetHandTables(overflow).ok());
+  EXPECT_NE(overflow.Validate().message().find("bone_length[index][0]"), std::string::npos);
 }
 
 }  // namespace

@@ -1,6 +1,9 @@
 #include "handlift/core/hand_model.h"
 
+#include <functional>
 #include <random>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -56,6 +59,54 @@ TEST(HandProfileTest, ValidateNamesTheField) {
   p = HandProfile::DefaultAdult();
   p.kappa_index = std::nan("");
   EXPECT_NE(p.Validate().message().find("kappa_index"), std::string::npos);
+}
+
+// Lengths are metres: a profile in millimetres (x1000) and lengths no hand
+// has are refused by name and value, not lifted at the wrong scale.
+TEST(HandProfileTest, ValidateRefusesImplausibleLengthsNamingTheFieldAndValue) {
+  struct Case {
+    std::function<void(HandProfile*)> mutate;
+    std::vector<std::string> expect;
+  };
+  const std::vector<Case> cases = {
+      {[](HandProfile* p) { p->kappa_index = 86; }, {"profile.kappa_index", "86", "millimetres?"}},
+      {[](HandProfile* p) { p->kappa_thumb = 46.4; },
+       {"profile.kappa_thumb", "46.4", "millimetres?"}},
+      {[](HandProfile* p) { p->kappa_little = 0.51; }, {"profile.kappa_little", "0.51"}},
+      {[](HandProfile* p) { p->kappa_little = 0.0005; }, {"profile.kappa_little", "0.0005"}},
+      {[](HandProfile* p) { p->bone_length[1][0] = 49; },
+       {"profile.bone_length[index][0]", "49", "millimetres?"}},
+      {[](HandProfile* p) { p->bone_length[0][1] = 1e-8; },
+       {"profile.bone_length[thumb][1]", "1e-08", "at least 0.001 m"}},
+      {[](HandProfile* p) {
+         for (auto& f : p->bone_length) {
+           for (int k = 0; k < 3; ++k) f[k] = f[k] != 0 ? 1e308 : 0;
+         }
+       },
+       {"profile.bone_length[thumb][0]", "1e+308"}},
+      {[](HandProfile* p) { p->middle_mcp_offset[0] = 4; },
+       {"profile.middle_mcp_offset[0]", "4", "millimetres?"}},
+      {[](HandProfile* p) { p->ring_mcp_offset[1] = -0.6; },
+       {"profile.ring_mcp_offset[1]", "-0.6"}},
+      {[](HandProfile* p) { p->ring_mcp_offset[1] = INFINITY; }, {"profile.ring_mcp_offset[1]"}},
+  };
+  for (const Case& c : cases) {
+    HandProfile p = HandProfile::DefaultAdult();
+    c.mutate(&p);
+    const absl::Status s = p.Validate();
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << c.expect[0];
+    for (const std::string& e : c.expect) {
+      EXPECT_NE(s.message().find(e), std::string::npos) << s.message() << " lacks " << e;
+    }
+  }
+  // The bounds themselves are plausible.
+  HandProfile p = HandProfile::DefaultAdult();
+  p.bone_length[kPinky][2] = kMinProfileLengthM;
+  p.bone_length[kMiddle][0] = kMaxProfileLengthM;
+  p.kappa_thumb = kMinProfileLengthM;
+  p.kappa_little = kMaxProfileLengthM;
+  p.ring_mcp_offset = Eigen::Vector2d(-kMaxProfileLengthM, kMaxProfileLengthM);
+  EXPECT_TRUE(p.Validate().ok()) << p.Validate();
 }
 
 TEST(HandModelTest, ForwardKinematicsKeepsEveryLength) {

@@ -566,6 +566,12 @@ TEST(SynthTest, BadOptionsAreRejectedByName) {
       {[](SynthOptions* o) { o->proportion_variation = 0.9; }, "proportion_variation"},
       {[](SynthOptions* o) { o->scale_min = 0; }, "scale_min"},
       {[](SynthOptions* o) { o->scale_max = 0.5; }, "scale_max"},
+      {[](SynthOptions* o) { o->scale_max = 1000; }, "scale_max"},  // millimetres
+      {[](SynthOptions* o) {
+         o->scale_min = 0.001;
+         o->scale_max = 0.001;
+       },
+       "scale_min"},
       {[](SynthOptions* o) { o->focal_px = -1; }, "focal_px"},
       {[](SynthOptions* o) { o->image_width = 0; }, "image_width"},
       {[](SynthOptions* o) { o->image_margin_px = 300; }, "image_margin_px"},

@@ -12,9 +12,29 @@
 #include <Eigen/Core>
 
 #include "absl/status/status.h"
+#include "absl/strings/string_view.h"
 #include "handlift/core/joints.h"
 
 namespace handlift {
+
+// Plausibility bounds on a profile's lengths, metres: every kappa and bone
+// lies within [kMinProfileLengthM, kMaxProfileLengthM], every MCP offset
+// component within +-kMaxProfileLengthM. No human hand is outside them (the
+// synthetic users and calibrated hands are many times inside), a profile in
+// millimetres is above them, and within them every finger's bone ratios are
+// at least 1e-3 / 1.5, far above the 1e-6 quantum of the lookup tables'
+// cache key (finger_table.cc): a profile Validate() accepts always gets its
+// tables, so a Lifter can always be created for it.
+inline constexpr double kMinProfileLengthM = 0.001;
+inline constexpr double kMaxProfileLengthM = 0.5;
+
+// OK iff `v` is a plausible kappa or bone length in metres: finite, > 0,
+// within the bounds above. The message names `field` and the value (and
+// suggests millimetres when it is above the bound).
+absl::Status CheckProfileLength(absl::string_view field, double v);
+// The same for a component of an MCP offset: finite, within
+// +-kMaxProfileLengthM.
+absl::Status CheckProfileOffset(absl::string_view field, double v);
 
 // Hyper-parameters of the model (paper: eq. 5-7 and constraint (v)). The
 // defaults are the paper's values; every bound is in radians.
@@ -99,9 +119,12 @@ struct HandProfile {
   // A default adult hand; sources and derivation in docs/profile.md.
   static HandProfile DefaultAdult(Handedness h = Handedness::kRight);
 
-  // OK iff every length is finite and > 0 (thumb's third bone == 0),
-  // 1 > lambda > rho > 0, 0 < palm_angle < pi, limits valid. The message
-  // names the offending field.
+  // OK iff every kappa and bone is a plausible length (CheckProfileLength;
+  // thumb's third bone == 0), the MCP offsets are within
+  // +-kMaxProfileLengthM, 1 > lambda > rho > 0, 0 < palm_angle < pi, limits
+  // valid. The message names the offending field and its value. Anything it
+  // accepts can be lifted: Lifter::Create() succeeds for it (with valid
+  // options).
   absl::Status Validate() const;
 
   // Sum of the bone lengths of finger f.

@@ -31,7 +31,9 @@ struct SynthOptions {
   // Every proportion of the default adult is scaled by a factor drawn
   // uniformly in [1 - variation, 1 + variation] (0 = the default hand).
   double proportion_variation = 0.15;
-  // Overall size factor range (applied on top of the proportions).
+  // Overall size factor range (applied on top of the proportions), within
+  // [0.2, 3]: every length then stays inside HandProfile's plausibility
+  // bounds.
   double scale_min = 0.9, scale_max = 1.1;
   // Keep poses away from the ambiguous configurations of §2.4.
   bool avoid_ambiguous = true;
