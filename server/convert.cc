@@ -21,6 +21,8 @@ absl::Status Invalid(absl::string_view field, absl::string_view what) {
 
 bool Finite(double v) { return std::isfinite(v); }
 
+constexpr const char* kFingerNames[kNumFingers] = {"thumb", "index", "middle", "ring", "pinky"};
+
 // Copies exactly `n` values of a repeated field into `out` (stride 1).
 absl::Status CopyExact(const google::protobuf::RepeatedField<double>& in, int n,
                        absl::string_view field, double* out) {
@@ -123,9 +125,18 @@ absl::StatusOr<HandProfile> ProfileFromProto(const v1::Profile& in, Handedness d
     if (!h.ok()) return h.status();
     p.handedness = *h;
   }
-  p.kappa_thumb = in.kappa_thumb_m();
-  p.kappa_index = in.kappa_index_m();
-  p.kappa_little = in.kappa_little_m();
+  // The plausibility bounds of every length (HandProfile::Validate's), here
+  // so that the message names the wire field: "profile.kappa_index_m: must
+  // be at most 0.5 m, got 86 (millimetres? ...)".
+  for (auto [value, name, target] :
+       {std::tuple{in.kappa_thumb_m(), "kappa_thumb_m", &p.kappa_thumb},
+        std::tuple{in.kappa_index_m(), "kappa_index_m", &p.kappa_index},
+        std::tuple{in.kappa_little_m(), "kappa_little_m", &p.kappa_little}}) {
+    if (auto s = CheckProfileLength(absl::StrCat(field, ".", name, ":"), value); !s.ok()) {
+      return s;
+    }
+    *target = value;
+  }
   p.lambda = in.lambda();
   p.rho = in.rho();
   p.palm_angle = in.palm_angle_rad();
@@ -139,6 +150,12 @@ absl::StatusOr<HandProfile> ProfileFromProto(const v1::Profile& in, Handedness d
                !s.ok()) {
       return s;
     }
+    for (int i = 0; i < 2; ++i) {
+      if (auto s = CheckProfileOffset(absl::StrCat(field, ".", name, "[", i, "]:"), (*target)[i]);
+          !s.ok()) {
+        return s;
+      }
+    }
   }
   double bones[15];
   if (auto s = CopyExact(in.bone_length_m(), 15, absl::StrCat(field, ".bone_length_m"), bones);
@@ -146,7 +163,17 @@ absl::StatusOr<HandProfile> ProfileFromProto(const v1::Profile& in, Handedness d
     return s;
   }
   for (int f = 0; f < kNumFingers; ++f) {
-    for (int k = 0; k < 3; ++k) p.bone_length[f][k] = bones[3 * f + k];
+    for (int k = 0; k < 3; ++k) {
+      if (k < NumBones(f)) {
+        if (auto s = CheckProfileLength(absl::StrCat(field, ".bone_length_m[", 3 * f + k, "] (",
+                                                     kFingerNames[f], " bone ", k, "):"),
+                                        bones[3 * f + k]);
+            !s.ok()) {
+          return s;
+        }
+      }
+      p.bone_length[f][k] = bones[3 * f + k];
+    }
   }
   if (!in.has_thumb_cmc_m()) return Invalid(absl::StrCat(field, ".thumb_cmc_m"), "required");
   p.thumb_cmc = {in.thumb_cmc_m().x(), in.thumb_cmc_m().y(), in.thumb_cmc_m().z()};

@@ -2,6 +2,9 @@
 #include "server/convert.h"
 
 #include <cmath>
+#include <functional>
+#include <string>
+#include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -106,6 +109,49 @@ TEST(ConvertTest, ProfileErrorsNameTheField) {
     auto r = ProfileFromProto(p, Handedness::kRight, "profile");
     EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
     EXPECT_THAT(r.status().message(), HasSubstr("profile: "));
+  }
+}
+
+// Metres on the wire: a profile sent in millimetres (every length x1000),
+// or with lengths no hand has, is refused naming the wire field and value.
+TEST(ConvertTest, ImplausibleProfileLengthsAreRefusedNamingTheWireField) {
+  v1::Profile good;
+  ProfileToProto(HandProfile::DefaultAdult(), &good);
+  {
+    v1::Profile mm = good;
+    mm.set_kappa_thumb_m(1000 * mm.kappa_thumb_m());
+    mm.set_kappa_index_m(1000 * mm.kappa_index_m());
+    mm.set_kappa_little_m(1000 * mm.kappa_little_m());
+    for (int i = 0; i < mm.bone_length_m_size(); ++i) {
+      mm.set_bone_length_m(i, 1000 * mm.bone_length_m(i));
+    }
+    auto r = ProfileFromProto(mm, Handedness::kRight, "profile");
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(r.status().message(), HasSubstr("profile.kappa_thumb_m: must be at most 0.5 m"));
+    EXPECT_THAT(r.status().message(), HasSubstr("millimetres?"));
+  }
+  struct Case {
+    std::function<void(v1::Profile*)> mutate;
+    std::string expect;
+  };
+  const std::vector<Case> cases = {
+      {[](v1::Profile* p) { p->set_kappa_index_m(86); },
+       "profile.kappa_index_m: must be at most 0.5 m, got 86 (millimetres?"},
+      {[](v1::Profile* p) { p->set_kappa_little_m(0); },
+       "profile.kappa_little_m: must be finite and > 0, got 0"},
+      {[](v1::Profile* p) { p->set_bone_length_m(1, 1e-8); },
+       "profile.bone_length_m[1] (thumb bone 1): must be at least 0.001 m (1 mm), got 1e-08"},
+      {[](v1::Profile* p) { p->set_bone_length_m(4, 1e308); },
+       "profile.bone_length_m[4] (index bone 1): must be at most 0.5 m, got 1e+308"},
+      {[](v1::Profile* p) { p->set_middle_mcp_offset_m(0, 4); },
+       "profile.middle_mcp_offset_m[0]: must be within +-0.5 m, got 4 (millimetres?"},
+  };
+  for (const Case& c : cases) {
+    v1::Profile p = good;
+    c.mutate(&p);
+    auto r = ProfileFromProto(p, Handedness::kRight, "profile");
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << c.expect;
+    EXPECT_THAT(r.status().message(), HasSubstr(c.expect));
   }
 }
 
