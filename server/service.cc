@@ -37,6 +37,22 @@ absl::Status Invalid(absl::string_view field, absl::string_view what) {
   return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
 }
 
+// The profile stored under `user_id`, if the server can use it. A stored
+// profile HandProfile::Validate() refuses (stored before its plausibility
+// bounds, or written behind the server's back) is DATA_LOSS naming the user,
+// as the SQLite store reports a row that does not validate: the callers'
+// rules for a broken store apply (OpenSession opens with the default
+// profile, Lift fails).
+absl::StatusOr<StoredProfile> GetUsableProfile(ProfileStore* store, absl::string_view user_id) {
+  absl::StatusOr<StoredProfile> stored = store->Get(user_id);
+  if (!stored.ok()) return stored;
+  if (absl::Status v = stored->profile.Validate(); !v.ok()) {
+    return absl::DataLossError(
+        absl::StrCat("the profile stored for user '", user_id, "' cannot be used: ", v.message()));
+  }
+  return stored;
+}
+
 // ---------------------------------------------------------------------------
 // One Stream RPC. Also the session's FrameSink: kept alive by shared_ptr
 // (gRPC's reference is dropped in OnDone; sessions and queued frames may
@@ -482,6 +498,12 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
                                 " m is not a wrist->index MCP length; the wire is in metres "
                                 "(did you send millimetres?)"));
   }
+  if (kappa > 0 && kappa < 0.01) {
+    return Invalid("calibration.known_kappa_index_m",
+                   absl::StrCat(kappa,
+                                " m is too short for a wrist->index MCP length; must be 0 "
+                                "(unknown) or within [0.01, 0.3] m"));
+  }
 
   // The start profile: explicit > stored > default.
   std::shared_ptr<const HandProfile> profile;
@@ -495,14 +517,16 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
     profile = std::make_shared<const HandProfile>(*std::move(p));
     source = v1::PROFILE_SOURCE_EXPLICIT;
   } else if (!req.user_id().empty() && !options_.echo) {
-    auto stored = env_->store->Get(req.user_id());
+    auto stored = GetUsableProfile(env_->store, req.user_id());
     if (stored.ok()) {
       HandProfile p = stored->profile;
       p.handedness = *handedness;  // one profile per user; the model mirrors
       profile = std::make_shared<const HandProfile>(std::move(p));
       source = v1::PROFILE_SOURCE_STORED;
     } else if (!absl::IsNotFound(stored.status())) {
-      // Fail soft: a broken store must not stop a user from tracking.
+      // Fail soft: a broken store, or a stored profile the server cannot use,
+      // must not stop a user from tracking. (AUTO then calibrates, and the
+      // calibrated profile replaces the unusable one.)
       env_->metrics->StoreError("get");
       Log(LogLevel::kError, "profile_store_get_failed",
           {{"user", req.user_id()}, {"error", stored.status().ToString()}});
@@ -544,6 +568,13 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
     auto calibrator = Calibrator::Create(*camera, *handedness, *profile, copts);
     if (!calibrator.ok()) {
       registry_->Release();
+      // The start profile is valid (it is liftable): scaled to the known
+      // kappa_I it may not be.
+      if (kappa > 0) {
+        return Invalid("calibration.known_kappa_index_m",
+                       absl::StrCat(kappa, " m scales the start profile beyond its bounds: ",
+                                    calibrator.status().message()));
+      }
       return calibrator.status();
     }
     params.calibrator = *std::move(calibrator);
@@ -649,7 +680,7 @@ absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftRespons
     source = v1::PROFILE_SOURCE_EXPLICIT;
   } else if (!req.user_id().empty()) {
     if (auto s = ValidateUserId(req.user_id(), "user_id"); !s.ok()) return s;
-    auto stored = env_->store->Get(req.user_id());
+    auto stored = GetUsableProfile(env_->store, req.user_id());
     if (!stored.ok()) return stored.status();
     HandProfile p = stored->profile;
     p.handedness = *handedness;

@@ -519,6 +519,18 @@ TEST_F(ServiceTest, BadSessionRequestsNameTheField) {
       {[](v1::OpenSessionRequest* r) { r->set_user_id(std::string(200, 'a')); }, "user_id"},
       {[](v1::OpenSessionRequest* r) { r->mutable_calibration()->set_known_kappa_index_m(86); },
        "calibration.known_kappa_index_m"},
+      {[](v1::OpenSessionRequest* r) {
+         r->mutable_calibration()->set_known_kappa_index_m(0.0001);  // would scale bones < 1 mm
+       },
+       "calibration.known_kappa_index_m"},
+      {[](v1::OpenSessionRequest* r) {
+         // Valid, but scaled to kappa_I = 0.02 m its thumb bone is 0.47 mm.
+         ProfileToProto(HandProfile::DefaultAdult(), r->mutable_profile());
+         r->mutable_profile()->set_bone_length_m(1, 0.002);
+         r->mutable_calibration()->set_mode(v1::CALIBRATION_MODE_FORCE);
+         r->mutable_calibration()->set_known_kappa_index_m(0.02);
+       },
+       "calibration.known_kappa_index_m: 0.02 m scales the start profile"},
       {[](v1::OpenSessionRequest* r) { r->mutable_calibration()->set_duration_s(-1); },
        "calibration.duration_s"},
       {[](v1::OpenSessionRequest* r) {
@@ -688,6 +700,132 @@ TEST_F(ServiceTest, BatchLiftAndProfileRpcs) {
     v1::DeleteProfileResponse resp;
     ASSERT_TRUE(stub()->DeleteProfile(&ctx, req, &resp).ok());
     EXPECT_FALSE(resp.existed());
+  }
+}
+
+grpc::Status PutProfile(v1::HandLift::Stub* stub, const std::string& user,
+                        const v1::Profile& profile) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+  v1::PutProfileRequest req;
+  req.set_user_id(user);
+  *req.mutable_profile() = profile;
+  v1::PutProfileResponse resp;
+  return stub->PutProfile(&ctx, req, &resp);
+}
+
+grpc::Status GetProfile(v1::HandLift::Stub* stub, const std::string& user,
+                        v1::GetProfileResponse* resp) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+  v1::GetProfileRequest req;
+  req.set_user_id(user);
+  return stub->GetProfile(&ctx, req, resp);
+}
+
+// Profiles the lifter could not use (a bone ratio the tables quantise to 0,
+// a finger length that overflows) and profiles in millimetres are refused
+// by name, so that a stored profile never locks its user out.
+TEST_F(ServiceTest, PutProfileRefusesProfilesTheLifterCannotUseNamingTheField) {
+  Start();
+  v1::Profile good;
+  ProfileToProto(HandProfile::DefaultAdult(), &good);
+  struct Case {
+    std::function<void(v1::Profile*)> mutate;
+    std::string expect;
+  };
+  const std::vector<Case> cases = {
+      {[](v1::Profile* p) { p->set_bone_length_m(1, 1e-8); },
+       "profile.bone_length_m[1] (thumb bone 1): must be at least 0.001 m"},
+      {[](v1::Profile* p) {
+         for (int i = 0; i < p->bone_length_m_size(); ++i) {
+           if (p->bone_length_m(i) != 0) p->set_bone_length_m(i, 1e308);
+         }
+       },
+       "profile.bone_length_m[0] (thumb bone 0): must be at most 0.5 m"},
+      {[](v1::Profile* p) {
+         p->set_kappa_index_m(1000 * p->kappa_index_m());  // millimetres
+       },
+       "profile.kappa_index_m: must be at most 0.5 m, got 86 (millimetres?"},
+  };
+  for (const Case& c : cases) {
+    v1::Profile p = good;
+    c.mutate(&p);
+    grpc::Status s = PutProfile(stub(), "ivan", p);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << c.expect;
+    EXPECT_THAT(s.error_message(), HasSubstr(c.expect));
+  }
+  v1::GetProfileResponse stored;
+  EXPECT_EQ(GetProfile(stub(), "ivan", &stored).error_code(), grpc::StatusCode::NOT_FOUND);
+  // What PutProfile accepts, a session can open with.
+  ASSERT_TRUE(PutProfile(stub(), "ivan", good).ok());
+  SynthInput in = MakeSynthInput(93, 1);
+  v1::OpenSessionResponse open = MustOpen(stub(), OpenRequest(in, "ivan"));
+  EXPECT_EQ(open.profile_source(), v1::PROFILE_SOURCE_STORED);
+}
+
+// A stored profile the server cannot use (stored before the plausibility
+// bounds, or by another writer of the store) is treated like a failing
+// store: the session opens with the default profile and calibrates, and the
+// calibrated profile replaces the unusable one. Batch lifts, which name the
+// user's profile explicitly, fail with DATA_LOSS naming the user and field.
+TEST_F(ServiceTest, AStoredProfileTheServerCannotUseDoesNotBlockOpenSession) {
+  ProfileStore* const store = StartWithMemoryStore(TestOptions());
+  ASSERT_NE(ts_, nullptr);
+  HandProfile speck = HandProfile::DefaultAdult();
+  speck.bone_length[kThumb][1] = 1e-8;  // its finger table cannot be built
+  HandProfile overflow = HandProfile::DefaultAdult();
+  for (auto& f : overflow.bone_length) {
+    for (double& b : f) b = b != 0 ? 1e308 : 0;
+  }
+  HandProfile millimetres = HandProfile::DefaultAdult();
+  millimetres.kappa_thumb *= 1000;
+  millimetres.kappa_index *= 1000;
+  millimetres.kappa_little *= 1000;
+  millimetres.thumb_cmc *= 1000;
+  millimetres.middle_mcp_offset *= 1000;
+  millimetres.ring_mcp_offset *= 1000;
+  for (auto& f : millimetres.bone_length) {
+    for (double& b : f) b *= 1000;
+  }
+  SynthInput in = MakeSynthInput(95, 3);
+  const std::pair<const char*, HandProfile> users[] = {
+      {"judy", speck}, {"karl", overflow}, {"lena", millimetres}};
+  for (const auto& [user, bad] : users) {
+    SCOPED_TRACE(user);
+    ASSERT_TRUE(store->Put(user, bad).ok());
+    for (v1::CalibrationMode mode : {v1::CALIBRATION_MODE_OFF, v1::CALIBRATION_MODE_AUTO}) {
+      v1::OpenSessionRequest req = OpenRequest(in, user, mode, /*calibration_frames=*/1000);
+      grpc::ClientContext ctx;
+      ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+      v1::OpenSessionResponse open;
+      grpc::Status s = stub()->OpenSession(&ctx, req, &open);
+      ASSERT_TRUE(s.ok()) << s.error_code() << " " << s.error_message();
+      EXPECT_EQ(open.profile_source(), v1::PROFILE_SOURCE_DEFAULT);
+      EXPECT_EQ(open.calibration_state(), mode == v1::CALIBRATION_MODE_AUTO
+                                              ? v1::CALIBRATION_STATE_CALIBRATING
+                                              : v1::CALIBRATION_STATE_TRACKING);
+      StreamClient stream(stub(), open.session_id(), open.resume_token());
+      ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
+      const v1::PoseOut last = stream.replies().back();
+      EXPECT_EQ(last.status().code(), 0) << last.status().message();
+      ASSERT_EQ(last.pose().joints_size(), kNumJoints);
+      // Lifted with the default hand, in metres: the wrist where the hand is.
+      EXPECT_LT(last.pose().wrist().z(), 2.0);
+      stream.WritesDone();
+      EXPECT_TRUE(stream.Finish().ok());
+    }
+    v1::LiftRequest lift;
+    *lift.mutable_camera() = in.camera;
+    lift.set_handedness(v1::HANDEDNESS_RIGHT);
+    lift.set_user_id(user);
+    *lift.add_frames() = in.frames[0];
+    grpc::ClientContext ctx;
+    v1::LiftResponse resp;
+    grpc::Status s = stub()->Lift(&ctx, lift, &resp);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::DATA_LOSS) << s.error_message();
+    EXPECT_THAT(s.error_message(), HasSubstr(absl::StrCat("user '", user, "'")));
+    EXPECT_THAT(s.error_message(), HasSubstr("profile."));
   }
 }
 
