@@ -97,7 +97,9 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
           return;
         }
       }
-      if (absl::Status s = AttachTo(id, token, stream_number); !s.ok()) {
+      if (absl::Status s =
+              AttachTo(absl::StrCat("metadata '", kSessionIdKey, "'"), id, token, stream_number);
+          !s.ok()) {
         EndStream(ToGrpcStatus(s));
         return;
       }
@@ -126,8 +128,9 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     std::shared_ptr<Session> session = current_session();
     if (request_.has_attach()) {
       if (!session) {
-        absl::Status s = AttachTo(request_.attach().session_id(), request_.attach().resume_token(),
-                                  request_.attach().stream_number());
+        absl::Status s =
+            AttachTo("attach.session_id", request_.attach().session_id(),
+                     request_.attach().resume_token(), request_.attach().stream_number());
         if (!s.ok()) {
           EndStream(ToGrpcStatus(s));
           return;
@@ -300,8 +303,18 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::FrameIn, v1::Pose
     ++outstanding_;
   }
 
-  absl::Status AttachTo(absl::string_view id, absl::string_view token, uint64_t stream_number) {
-    if (id.empty()) return Invalid("session_id", "required");
+  // `id_field` names where the id came from (the metadata key or
+  // attach.session_id), for the errors.
+  absl::Status AttachTo(absl::string_view id_field, absl::string_view id, absl::string_view token,
+                        uint64_t stream_number) {
+    if (id.empty()) {
+      // No session named: the code docs/service.md lists for that.
+      return absl::FailedPreconditionError(absl::StrCat(
+          id_field, ": required, got an empty session id; send the session_id OpenSession returned",
+          id_field == "attach.session_id"
+              ? absl::StrCat(", or metadata '", kSessionIdKey, "'")
+              : std::string(", or leave the metadata out and set attach in the first FrameIn")));
+    }
     // A call cancelled before we got to it (a client that gave up on it and
     // resumed on a newer stream) must not take the session from the newer
     // stream, whose attach gRPC may have dispatched first.

@@ -326,6 +326,23 @@ TEST_F(ServiceTest, ABadStreamNumberIsRefusedByName) {
   EXPECT_THAT(s.error_message(), HasSubstr("'two'"));
 }
 
+// An attach that names no session gets the code for "no session named"
+// (FAILED_PRECONDITION, as a stream that never attaches), naming what the
+// client sent: the attach message's field or the metadata key.
+TEST_F(ServiceTest, AnAttachWithAnEmptySessionIdNamesTheFieldItCameIn) {
+  Start();
+  MustOpen(stub(), OpenRequest(MakeSynthInput(33, 1)));
+  for (bool use_metadata : {false, true}) {
+    SCOPED_TRACE(use_metadata ? "metadata" : "attach message");
+    StreamClient stream(stub(), /*session_id=*/"", "some-token", use_metadata);
+    grpc::Status s = stream.Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << s.error_message();
+    EXPECT_THAT(s.error_message(),
+                HasSubstr(use_metadata ? "metadata 'handlift-session-id': required"
+                                       : "attach.session_id: required"));
+  }
+}
+
 // The same behaviour whether an idle session's frame is lifted on the gRPC
 // thread that read it (param true, the default) or on the lift pool.
 class LiftModeTest : public ServiceTest, public ::testing::WithParamInterface<bool> {};
