@@ -56,6 +56,10 @@ std::vector<Flag> Flags(ParsedConfig* c) {
        &o->keepalive_time},
       {"drain-timeout", Kind::kDuration, "graceful shutdown deadline on SIGTERM (e.g. 10s)",
        &o->drain_timeout},
+      {"close-calibration-wait", Kind::kDuration,
+       "CloseSession waits at most this long for a calibration whose window had closed to be "
+       "solved and stored (it then finishes in the background)",
+       &o->close_calibration_wait},
       {"track", Kind::kBool,
        "lift a stream's frames by tracking the previous pose, searching only when it does not "
        "fit",

@@ -41,6 +41,9 @@ struct ServerOptions {
   int max_message_bytes = 4 << 20;  // larger requests: RESOURCE_EXHAUSTED
   int max_write_queue = 32;
   absl::Duration drain_timeout = absl::Seconds(10);
+  // CloseSession's bound on waiting for a calibration whose window had
+  // closed (ServiceOptions::close_calibration_wait).
+  absl::Duration close_calibration_wait = absl::Seconds(5);
   absl::Duration keepalive_time = absl::Seconds(30);  // server pings idle connections
   bool echo = false;                                  // answer frames without lifting (baseline)
   LogLevel log_level = LogLevel::kInfo;

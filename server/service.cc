@@ -631,16 +631,38 @@ grpc::ServerUnaryReactor* HandLiftService::OpenSession(grpc::CallbackServerConte
 grpc::ServerUnaryReactor* HandLiftService::CloseSession(grpc::CallbackServerContext* ctx,
                                                         const v1::CloseSessionRequest* req,
                                                         v1::CloseSessionResponse* resp) {
-  return RunUnary(ctx, "CloseSession", [this, req, resp]() -> absl::Status {
+  return RunUnary(ctx, "CloseSession", [this, ctx, req, resp]() -> absl::Status {
     if (req->session_id().empty()) return Invalid("session_id", "required");
     auto session =
         registry_->Remove(req->session_id(), req->resume_token(), grpc::Status::OK, "closed");
     if (!session.ok()) return session.status();
-    *resp->mutable_final_info() = (*session)->Info();
+    // A calibration whose window had closed is solved and stored before the
+    // reply (the proto's promise), within a bound: this holds a control
+    // thread. Never past the client's deadline, so that the client still
+    // learns that its session is closed.
+    absl::Time deadline = absl::Now() + options_.close_calibration_wait;
+    if (const auto client = ctx->deadline();
+        client != std::chrono::system_clock::time_point::max()) {
+      deadline = std::min(deadline, absl::FromChrono(client) - absl::Milliseconds(100));
+    }
+    const bool settled = (*session)->WaitForCalibration(deadline);
+    v1::SessionInfo* info = resp->mutable_final_info();
+    *info = (*session)->Info();
+    const bool pending = !settled && info->calibration_state() == v1::CALIBRATION_STATE_CALIBRATING;
+    if (pending) {
+      info->set_calibration_message(absl::StrCat(
+          "calibration still solving when the session closed (CloseSession waits at most ",
+          absl::FormatDuration(options_.close_calibration_wait),
+          ", and not past the call's deadline); it finishes in the background",
+          info->user_id().empty()
+              ? std::string(" (an anonymous session: nothing is stored)")
+              : absl::StrCat(" and stores its profile for user '", info->user_id(), "'")));
+    }
     Log(LogLevel::kInfo, "session_close",
         {{"session", req->session_id()},
-         {"frames", resp->final_info().frames_received()},
-         {"dropped", resp->final_info().frames_dropped()}});
+         {"frames", info->frames_received()},
+         {"dropped", info->frames_dropped()},
+         {"calibration_pending", pending}});
     return absl::OkStatus();
   });
 }

@@ -25,6 +25,10 @@ struct ServiceOptions {
   int max_write_queue = 32;              // replies queued per stream before the oldest go
   bool echo = false;
   CalibratorOptions calibrator;  // known_kappa_index_m comes per session
+  // CloseSession waits at most this long (and never past the client's
+  // deadline) for a calibration whose window had closed to be solved and
+  // stored, so that its final_info and the store show the result.
+  absl::Duration close_calibration_wait = absl::Seconds(5);
 };
 
 class HandLiftService final : public v1::HandLift::CallbackService {

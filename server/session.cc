@@ -279,7 +279,8 @@ void Session::Process(const Work& work) {
     } else {
       ++frames_failed_;
     }
-    if (calibrate_this && !calibration_window_closed_) {
+    // (A session closed meanwhile has abandoned its open window: Close().)
+    if (calibrate_this && !calibration_window_closed_ && !closed_) {
       if (!calibration_first_capture_ns_) calibration_first_capture_ns_ = frame.capture_time_ns;
       calibration_queue_.push_back(frame.keypoints);
       ++calibration_fed_;
@@ -372,11 +373,7 @@ void Session::RunCalibration() {
         // busy machine). A window that had closed still finishes.
         abandoned_after = calibration_fed_;
         calibration_queue_.clear();
-        calibration_state_ = v1::CALIBRATION_STATE_TRACKING;
-        calibration_progress_ = 1.0f;  // as after a failed solve: nothing more to come
-        calibration_message_ = absl::StrCat(
-            "calibration abandoned (", draining_ ? "server shutting down" : "session closed",
-            ") before its window closed; tracking with the start profile");
+        AbandonCalibrationLocked();
       } else if (calibration_queue_.empty()) {
         if (calibration_window_closed_ && !calibration_solving_ && calibrator_ != nullptr) {
           calibration_solving_ = true;
@@ -463,6 +460,15 @@ void Session::RunCalibration() {
   calibration_task_running_ = false;
 }
 
+void Session::AbandonCalibrationLocked() {
+  if (calibration_state_ != v1::CALIBRATION_STATE_CALIBRATING) return;
+  calibration_state_ = v1::CALIBRATION_STATE_TRACKING;
+  calibration_progress_ = 1.0f;  // as after a failed solve: nothing more to come
+  calibration_message_ =
+      absl::StrCat("calibration abandoned (", draining_ ? "server shutting down" : "session closed",
+                   ") before its window closed; tracking with the start profile");
+}
+
 void Session::BeginDrain() {
   absl::MutexLock lock(&mu_);
   draining_ = true;
@@ -483,6 +489,10 @@ void Session::Close(const grpc::Status& status) {
     absl::MutexLock lock(&mu_);
     if (closed_) return;
     closed_ = true;
+    // An open window can no longer close (no frame is collected from now
+    // on): the calibration is over, as the final SessionInfo says. One whose
+    // window had closed is solved and stored (WaitForCalibration()).
+    if (!calibration_window_closed_) AbandonCalibrationLocked();
     sink = std::move(sink_);
     sink_.reset();
     if (waiting_) {
@@ -496,6 +506,14 @@ void Session::Close(const grpc::Status& status) {
     dropped->sink->Dropped();
   }
   if (sink) sink->EndStream(status);
+}
+
+bool Session::WaitForCalibration(absl::Time deadline) {
+  absl::MutexLock lock(&mu_);
+  auto settled = [this]() ABSL_SHARED_LOCKS_REQUIRED(mu_) {
+    return !in_flight_ && !(calibration_window_closed_ && calibration_task_running_);
+  };
+  return mu_.AwaitWithDeadline(absl::Condition(&settled), deadline);
 }
 
 v1::SessionInfo Session::Info() const {

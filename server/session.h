@@ -154,9 +154,16 @@ class Session : public std::enable_shared_from_this<Session> {
   // Waits until no frame is in flight or waiting, or `deadline`. True if idle.
   bool WaitIdle(absl::Time deadline);
   // Ends the session: the attached stream (if any) is finished with
-  // `status`, a waiting frame is dropped. A running calibration still
-  // completes and stores its profile. Idempotent.
+  // `status`, a waiting frame is dropped. A calibration whose window had
+  // closed still completes and stores its profile (one still collecting is
+  // abandoned). Idempotent.
   void Close(const grpc::Status& status);
+  // After Close(): waits until `deadline` for the frame in flight (which may
+  // close the calibration window) and for a calibration whose window closed
+  // to be solved and its profile stored. True if nothing of the kind is
+  // pending any more; false at the deadline (the calibration then still
+  // finishes, and stores, in the background).
+  bool WaitForCalibration(absl::Time deadline);
 
   // Unix-epoch ns of the last frame, attach or detach.
   int64_t last_activity_ns() const { return last_activity_ns_.load(std::memory_order_relaxed); }
@@ -175,6 +182,9 @@ class Session : public std::enable_shared_from_this<Session> {
     return env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
   }
   void RunCalibration();
+  // The calibration's window can no longer close: TRACKING with the start
+  // profile, and the message says why. No-op unless CALIBRATING.
+  void AbandonCalibrationLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void FillReplyStateLocked(v1::PoseOut* out) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   v1::SessionState StateLocked() const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   void Touch();

@@ -1092,3 +1092,111 @@ TEST_F(ServiceTest, DrainFinishesACalibrationWhoseWindowClosed) {
 
 }  // namespace
 }  // namespace handlift::server::testing
+
+namespace handlift::server::testing {
+namespace {
+
+grpc::Status Close(v1::HandLift::Stub* stub, const v1::OpenSessionResponse& session,
+                   v1::CloseSessionResponse* resp, absl::Duration deadline = absl::Seconds(30)) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(deadline));
+  v1::CloseSessionRequest req;
+  req.set_session_id(session.session_id());
+  req.set_resume_token(session.resume_token());
+  return stub->CloseSession(&ctx, req, resp);
+}
+
+// Streams the `frames` calibration window of a user's session in lock step,
+// so that it closes, and returns the session, still solving: each collected
+// frame takes the calibration task 20 ms to feed.
+v1::OpenSessionResponse CloseACalibrationWindow(v1::HandLift::Stub* stub, const SynthInput& in,
+                                                const std::string& user) {
+  v1::OpenSessionResponse s = MustOpen(stub, OpenRequest(in, user, v1::CALIBRATION_MODE_AUTO,
+                                                         static_cast<uint32_t>(in.frames.size())));
+  StreamClient stream(stub, s.session_id(), s.resume_token());
+  EXPECT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
+  stream.WritesDone();
+  EXPECT_TRUE(stream.Finish().ok());
+  v1::SessionInfo info;
+  EXPECT_TRUE(GetSession(stub, s, &info).ok());
+  EXPECT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
+      << "calibrated before the close; the test needs a longer feed";
+  return s;
+}
+
+// The proto's promise: when CloseSession returns, the calibrated profile of a
+// window that had closed has been stored, and final_info shows the result.
+TEST_F(ServiceTest, CloseSessionStoresTheCalibratedProfileOfAClosedWindowFirst) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  options.close_calibration_wait = absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
+  Start(options);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "nina");
+  v1::CloseSessionResponse closed;
+  grpc::Status status = Close(stub(), s, &closed, absl::Seconds(120 * HANDLIFT_TEST_TIME_SCALE));
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const v1::SessionInfo& info = closed.final_info();
+  EXPECT_EQ(info.state(), v1::SESSION_STATE_CLOSED);
+  EXPECT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_TRACKING) << info.calibration_message();
+  EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED) << info.calibration_message();
+  EXPECT_EQ(info.profile_generation(), 1u);
+  EXPECT_FLOAT_EQ(info.calibration_progress(), 1.0f);
+  // Immediately readable, and the profile the session ended with.
+  v1::GetProfileResponse stored;
+  status = GetProfile(stub(), "nina", &stored);
+  ASSERT_TRUE(status.ok()) << status.error_code() << " " << status.error_message();
+  auto stored_profile = ProfileFromProto(stored.profile(), Handedness::kRight, "profile");
+  auto final_profile = ProfileFromProto(info.profile(), Handedness::kRight, "profile");
+  ASSERT_TRUE(stored_profile.ok() && final_profile.ok());
+  EXPECT_EQ(*stored_profile, *final_profile);
+}
+
+// The wait is bounded: past it, CloseSession returns and says the
+// calibration is still solving; it then finishes and stores in the
+// background (nothing is lost).
+TEST_F(ServiceTest, CloseSessionPastItsWaitLeavesTheSolveToFinishAndStore) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);
+  options.close_calibration_wait = absl::Milliseconds(50);
+  Start(options);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "omar");
+  v1::CloseSessionResponse closed;
+  const absl::Time t0 = absl::Now();
+  ASSERT_TRUE(Close(stub(), s, &closed).ok());
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(1));
+  EXPECT_EQ(closed.final_info().state(), v1::SESSION_STATE_CLOSED);
+  EXPECT_EQ(closed.final_info().calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  EXPECT_THAT(closed.final_info().calibration_message(), HasSubstr("still solving"));
+  EXPECT_THAT(closed.final_info().calibration_message(),
+              HasSubstr("stores its profile for user 'omar'"));
+  const absl::Time give_up = absl::Now() + absl::Seconds(30 * HANDLIFT_TEST_TIME_SCALE);
+  v1::GetProfileResponse stored;
+  while (!GetProfile(stub(), "omar", &stored).ok() && absl::Now() < give_up) {
+    absl::SleepFor(absl::Milliseconds(20));
+  }
+  EXPECT_TRUE(GetProfile(stub(), "omar", &stored).ok());
+}
+
+// A session closed while its window is still open abandons the calibration,
+// and its final_info says so rather than CALIBRATING.
+TEST_F(ServiceTest, CloseSessionWithTheWindowOpenReportsTheCalibrationAbandoned) {
+  ProfileStore* const store = StartWithMemoryStore(TestOptions());
+  ASSERT_NE(ts_, nullptr);
+  SynthInput in = MakeSynthInput(21, 10);
+  v1::OpenSessionResponse s =
+      MustOpen(stub(), OpenRequest(in, "pia", v1::CALIBRATION_MODE_AUTO, /*frames=*/1000));
+  StreamClient stream(stub(), s.session_id(), s.resume_token());
+  ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
+  v1::CloseSessionResponse closed;
+  ASSERT_TRUE(Close(stub(), s, &closed).ok());
+  EXPECT_TRUE(stream.Finish().ok());
+  EXPECT_EQ(closed.final_info().calibration_state(), v1::CALIBRATION_STATE_TRACKING);
+  EXPECT_EQ(closed.final_info().profile_source(), v1::PROFILE_SOURCE_DEFAULT);
+  EXPECT_THAT(closed.final_info().calibration_message(), HasSubstr("abandoned (session closed)"));
+  EXPECT_EQ(store->Get("pia").status().code(), absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace handlift::server::testing
