@@ -281,15 +281,48 @@ void Session::Process(const Work& work) {
     }
     // (A session closed meanwhile has abandoned its open window: Close().)
     if (calibrate_this && !calibration_window_closed_ && !closed_) {
-      if (!calibration_first_capture_ns_) calibration_first_capture_ns_ = frame.capture_time_ns;
       calibration_queue_.push_back(frame.keypoints);
       ++calibration_fed_;
       float collected;
       if (calibration_duration_s_ > 0) {
+        // The window spans capture time from the first frame to the latest
+        // (the largest capture time yet: a clock that steps back does not
+        // reopen it). A stream whose capture times do not advance (unset,
+        // constant, decreasing) would never close it: after
+        // calibration_frames_ frames in a row that did not advance it, the
+        // window closes by frame count instead, and the message says so.
+        const int64_t t = frame.capture_time_ns;
+        if (!calibration_first_capture_ns_) {
+          calibration_first_capture_ns_ = t;
+          calibration_latest_capture_ns_ = t;
+          calibration_frames_not_advancing_ = 1;
+        } else if (t > calibration_latest_capture_ns_) {
+          calibration_latest_capture_ns_ = t;
+          calibration_frames_not_advancing_ = 1;
+        } else {
+          ++calibration_frames_not_advancing_;
+        }
+        // latest >= first, so the difference is exact in uint64_t for any
+        // capture times (in int64_t it can overflow).
         const double span_s =
-            1e-9 * static_cast<double>(frame.capture_time_ns - *calibration_first_capture_ns_);
-        collected = static_cast<float>(std::clamp(span_s / calibration_duration_s_, 0.0, 1.0));
-        if (span_s >= calibration_duration_s_) calibration_window_closed_ = true;
+            1e-9 * static_cast<double>(static_cast<uint64_t>(calibration_latest_capture_ns_) -
+                                       static_cast<uint64_t>(*calibration_first_capture_ns_));
+        const double by_time = std::min(span_s / calibration_duration_s_, 1.0);
+        const double by_stall = std::min(static_cast<double>(calibration_frames_not_advancing_) /
+                                             static_cast<double>(calibration_frames_),
+                                         1.0);
+        collected = static_cast<float>(std::max(by_time, by_stall));
+        if (span_s >= calibration_duration_s_) {
+          calibration_window_closed_ = true;
+        } else if (calibration_frames_not_advancing_ >= calibration_frames_) {
+          calibration_window_closed_ = true;
+          calibration_window_note_ = absl::StrCat(
+              "calibration window closed by frame count: capture_time_ns did not advance for ",
+              calibration_frames_not_advancing_,
+              " frames in a row (calibration.duration_s needs the frames' capture times); ",
+              calibration_fed_, " frames collected over ", span_s, " s of capture time");
+          calibration_message_ = calibration_window_note_;
+        }
       } else {
         collected = std::min(
             1.0f, static_cast<float>(calibration_fed_) / static_cast<float>(calibration_frames_));
@@ -430,6 +463,9 @@ void Session::RunCalibration() {
       calibration_message_ =
           absl::StrCat("calibration failed, tracking with the start profile: ",
                        result.ok() ? lifter.status().message() : result.status().message());
+    }
+    if (!calibration_window_note_.empty()) {
+      calibration_message_ = absl::StrCat(calibration_window_note_, ". ", calibration_message_);
     }
   }
   calibrator_.reset();

@@ -94,7 +94,9 @@ struct SessionParams {
   v1::ProfileSource profile_source = v1::PROFILE_SOURCE_DEFAULT;
   bool echo = false;  // answer frames without lifting (baseline mode)
   // Calibration: null = none. The window is `calibration_frames` lifted
-  // frames, or `calibration_duration_s` of capture time if > 0.
+  // frames, or `calibration_duration_s` of capture time if > 0; a duration
+  // window also closes after `calibration_frames` frames in a row whose
+  // capture times did not advance it.
   std::unique_ptr<Calibrator> calibrator;
   int calibration_frames = 0;
   double calibration_duration_s = 0;
@@ -230,7 +232,14 @@ class Session : public std::enable_shared_from_this<Session> {
   std::string calibration_message_ ABSL_GUARDED_BY(mu_);
   // Collection window.
   int calibration_fed_ ABSL_GUARDED_BY(mu_) = 0;
+  // Duration windows: the first and the latest (largest) capture time, and
+  // how many frames in a row have not advanced the latest.
   std::optional<int64_t> calibration_first_capture_ns_ ABSL_GUARDED_BY(mu_);
+  int64_t calibration_latest_capture_ns_ ABSL_GUARDED_BY(mu_) = 0;
+  int calibration_frames_not_advancing_ ABSL_GUARDED_BY(mu_) = 0;
+  // Why the window closed, when not as asked (a duration window closed by
+  // frame count); prefixed to the calibration message.
+  std::string calibration_window_note_ ABSL_GUARDED_BY(mu_);
   bool calibration_window_closed_ ABSL_GUARDED_BY(mu_) = false;
   std::deque<Keypoints2D> calibration_queue_ ABSL_GUARDED_BY(mu_);
   bool calibration_task_running_ ABSL_GUARDED_BY(mu_) = false;

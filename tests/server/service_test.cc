@@ -3,6 +3,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <random>
 #include <thread>
 
@@ -1196,6 +1197,82 @@ TEST_F(ServiceTest, CloseSessionWithTheWindowOpenReportsTheCalibrationAbandoned)
   EXPECT_EQ(closed.final_info().profile_source(), v1::PROFILE_SOURCE_DEFAULT);
   EXPECT_THAT(closed.final_info().calibration_message(), HasSubstr("abandoned (session closed)"));
   EXPECT_EQ(store->Get("pia").status().code(), absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace handlift::server::testing
+
+namespace handlift::server::testing {
+namespace {
+
+v1::OpenSessionRequest DurationRequest(const SynthInput& in, double duration_s, uint32_t frames) {
+  v1::OpenSessionRequest req = OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, frames);
+  req.mutable_calibration()->set_duration_s(duration_s);
+  return req;
+}
+
+// A duration window over capture times that do not advance (unset, or a
+// clock running backwards) used to stay open for ever, the session
+// CALIBRATING at progress 0 and queueing every frame for the calibrator. It
+// now closes by frame count after `calibration.frames` such frames in a row,
+// calibrates, and says why.
+TEST_F(ServiceTest, ADurationWindowWhoseCaptureTimesDoNotAdvanceStillCloses) {
+  Start();
+  SynthInput in = MakeSynthInput(21, 240);
+  for (bool decreasing : {false, true}) {
+    SCOPED_TRACE(decreasing ? "decreasing capture times" : "capture times all 0");
+    std::vector<v1::FrameIn> frames = in.frames;
+    for (size_t i = 0; i < frames.size(); ++i) {
+      frames[i].set_capture_time_ns(
+          decreasing ? 1'000'000'000 - static_cast<int64_t>(i) * 16'000'000 : 0);
+    }
+    v1::OpenSessionResponse open = MustOpen(stub(), DurationRequest(in, 1.0, /*frames=*/60));
+    EXPECT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+    StreamClient stream(stub(), open.session_id(), open.resume_token());
+    const bool done =
+        StreamUntilTracking(stream, frames, absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE));
+    stream.WritesDone();
+    ASSERT_TRUE(stream.Finish().ok());
+    const std::vector<v1::PoseOut> replies = stream.replies();
+    ASSERT_TRUE(done) << "the window never closed; " << replies.size() << " replies, progress "
+                      << replies.back().calibration_progress();
+    // Progress rose with the frames while the window was open.
+    ASSERT_GE(replies.size(), 60u);
+    EXPECT_GT(replies[29].calibration_progress(), 0.4f);
+    EXPECT_LT(replies[29].calibration_progress(), 0.6f);
+    v1::SessionInfo info;
+    ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+    EXPECT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_TRACKING);
+    EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED) << info.calibration_message();
+    EXPECT_THAT(info.calibration_message(),
+                HasSubstr("window closed by frame count: capture_time_ns did not advance for 60 "
+                          "frames in a row"));
+  }
+}
+
+// Capture times are the caller's, any epoch: their difference must not
+// overflow (it was signed int64 arithmetic, undefined behaviour, in practice
+// a negative span that never closed the window).
+TEST_F(ServiceTest, ADurationWindowSpansExtremeCaptureTimesWithoutOverflow) {
+  Start();
+  SynthInput in = MakeSynthInput(21, 2);
+  v1::OpenSessionResponse open = MustOpen(stub(), DurationRequest(in, 1.0, /*frames=*/60));
+  std::vector<v1::FrameIn> frames = in.frames;
+  frames[0].set_capture_time_ns(std::numeric_limits<int64_t>::min());
+  frames[1].set_capture_time_ns(std::numeric_limits<int64_t>::max());
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  ASSERT_TRUE(StreamPaced(stream, frames, frames.size()));
+  // 292 years of capture time: the window closed at the second frame (the
+  // solve of two frames may well fail; either way calibration is over).
+  EXPECT_TRUE(WaitForSession(
+      stub(), open,
+      [](const v1::SessionInfo& i) {
+        return i.calibration_state() == v1::CALIBRATION_STATE_TRACKING;
+      },
+      absl::Seconds(20 * HANDLIFT_TEST_TIME_SCALE)));
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_THAT(info.calibration_message(), ::testing::Not(HasSubstr("frame count")));
 }
 
 }  // namespace
