@@ -19,6 +19,21 @@ SessionRegistry::~SessionRegistry() {
   if (reaper_.joinable()) reaper_.join();
 }
 
+namespace {
+
+// The server's ids are 24 characters; a longer one names no session, and
+// quoted back in full it would be the reply's whole grpc-message trailer
+// (a 60 KB id made a 60 KB trailer, more than clients accept).
+constexpr size_t kMaxSessionIdBytes = 128;
+
+absl::Status CheckIdLength(absl::string_view id) {
+  if (id.size() <= kMaxSessionIdBytes) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat("session_id: must be at most ", kMaxSessionIdBytes, " bytes, got ", id.size()));
+}
+
+}  // namespace
+
 SessionRegistry::Shard& SessionRegistry::ShardFor(absl::string_view id) const {
   return shards_[absl::Hash<absl::string_view>{}(id) % kShards];
 }
@@ -46,6 +61,7 @@ void SessionRegistry::Insert(std::shared_ptr<Session> session) {
 
 absl::StatusOr<std::shared_ptr<Session>> SessionRegistry::Find(absl::string_view id,
                                                                absl::string_view token) const {
+  if (absl::Status s = CheckIdLength(id); !s.ok()) return s;
   Shard& shard = ShardFor(id);
   absl::MutexLock lock(&shard.mu);
   auto it = shard.sessions.find(std::string(id));
@@ -64,6 +80,7 @@ absl::StatusOr<std::shared_ptr<Session>> SessionRegistry::Remove(absl::string_vi
                                                                  absl::string_view token,
                                                                  const grpc::Status& stream_status,
                                                                  absl::string_view reason) {
+  if (absl::Status s = CheckIdLength(id); !s.ok()) return s;
   std::shared_ptr<Session> session;
   {
     Shard& shard = ShardFor(id);

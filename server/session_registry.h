@@ -39,7 +39,8 @@ class SessionRegistry {
   void Insert(std::shared_ptr<Session> session);
 
   // NotFound for an unknown (or expired) id, PermissionDenied for a wrong
-  // token.
+  // token, InvalidArgument for an id over 128 bytes (no session has one;
+  // quoted back, it would overflow the reply's trailer). Remove() too.
   absl::StatusOr<std::shared_ptr<Session>> Find(absl::string_view id,
                                                 absl::string_view token) const;
   // Removes and closes. Returns the session (for its final info).

@@ -224,6 +224,22 @@ TEST_F(ServiceTest, ResumeAfterKilledConnection) {
     EXPECT_THAT(s.error_message(), HasSubstr("resume_token"));
     StreamClient unknown(stub(), "no-such-session", open.resume_token());
     EXPECT_EQ(unknown.Finish().error_code(), grpc::StatusCode::NOT_FOUND);
+    // An id no session can have is refused by its length, not quoted back
+    // whole: 60 KB of it made a 60 KB trailer.
+    const std::string huge(60000, 'x');
+    StreamClient attached(stub(), huge, open.resume_token(), /*use_metadata=*/false);
+    s = attached.Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(s.error_message(), HasSubstr("session_id: must be at most 128 bytes, got 60000"));
+    EXPECT_LT(s.error_message().size(), 200u);
+    grpc::ClientContext ctx;
+    v1::CloseSessionRequest close;
+    close.set_session_id(huge);
+    close.set_resume_token(open.resume_token());
+    v1::CloseSessionResponse closed;
+    s = stub()->CloseSession(&ctx, close, &closed);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_LT(s.error_message().size(), 200u);
   }
 
   // Resume (attaching in the first message this time): same session, same
