@@ -95,6 +95,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   service_options.echo = options.echo;
   service_options.calibrator = options.calibrator_options;
   service_options.close_calibration_wait = options.close_calibration_wait;
+  service_options.test_open_delay = options.test_open_delay;
   s.service_ = std::make_unique<HandLiftService>(&s.env_, s.control_pool_.get(), s.registry_.get(),
                                                  service_options);
 

@@ -51,6 +51,8 @@ struct ServerOptions {
   bool lift_inline = true;
   absl::Duration test_lift_delay = absl::ZeroDuration();  // tests only
   absl::Duration test_calibration_frame_delay = absl::ZeroDuration();  // tests only
+  absl::Duration test_open_delay =
+      absl::ZeroDuration();  // tests only: OpenSession, once drain-checked
   // The core's defaults, but with the periodic search deferred to after the
   // reply (LiftOptions::defer_periodic_search, --defer-periodic-search).
   LiftOptions lift_options = [] {

@@ -479,6 +479,7 @@ bool HandLiftService::WaitForRpcs(absl::Time deadline) {
 absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
                                             v1::OpenSessionResponse* resp) {
   if (draining()) return absl::UnavailableError("server is shutting down");
+  if (options_.test_open_delay > absl::ZeroDuration()) absl::SleepFor(options_.test_open_delay);
   if (!req.has_camera()) return Invalid("camera", "required");
   auto camera = CameraFromProto(req.camera(), "camera");
   if (!camera.ok()) return camera.status();
@@ -603,6 +604,16 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
   const std::string token = params.resume_token;
   auto session = std::make_shared<Session>(env_, std::move(params), *std::move(lifter));
   registry_->Insert(session);
+  if (draining()) {
+    // A drain that began while the tables were built has closed the
+    // sessions it found (or will, if it has not swept this one's shard
+    // yet): this one must not outlive it, nor be handed out.
+    registry_
+        ->Remove(session->id(), token,
+                 grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"), "shutdown")
+        .IgnoreError();
+    return absl::UnavailableError("server is shutting down");
+  }
 
   resp->set_session_id(session->id());
   // The token is only ever handed out here.

@@ -29,6 +29,9 @@ struct ServiceOptions {
   // deadline) for a calibration whose window had closed to be solved and
   // stored, so that its final_info and the store show the result.
   absl::Duration close_calibration_wait = absl::Seconds(5);
+  // Tests only: OpenSession sleeps this long after its drain check, as a
+  // slow table build would.
+  absl::Duration test_open_delay = absl::ZeroDuration();
 };
 
 class HandLiftService final : public v1::HandLift::CallbackService {

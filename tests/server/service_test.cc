@@ -923,6 +923,25 @@ TEST_F(ServiceTest, MetricsHealthAndEcho) {
 namespace handlift::server::testing {
 namespace {
 
+TEST_F(ServiceTest, AnOpenSessionThatADrainOvertakesIsRefusedNotLeftOpen) {
+  ServerOptions options = TestOptions();
+  options.test_open_delay = absl::Milliseconds(400);  // past the drain check, tables "building"
+  Start(options);
+  SynthInput in = MakeSynthInput(122, 1);
+  grpc::Status opened;
+  v1::OpenSessionResponse resp;
+  std::thread open([&] {
+    grpc::ClientContext ctx;
+    opened = stub()->OpenSession(&ctx, OpenRequest(in), &resp);
+  });
+  absl::SleepFor(absl::Milliseconds(150));
+  ts_->server->Shutdown(absl::Seconds(5));  // waits for the OpenSession in flight
+  open.join();
+  // It used to be OK: a session inserted after the drain had closed them all.
+  EXPECT_EQ(opened.error_code(), grpc::StatusCode::UNAVAILABLE) << opened.error_message();
+  EXPECT_TRUE(resp.session_id().empty());
+}
+
 TEST_F(ServiceTest, ShutdownDoesNotWaitForIdleClients) {
   Start();
   SynthInput in = MakeSynthInput(121, 2);
