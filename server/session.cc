@@ -280,7 +280,10 @@ void Session::Process(const Work& work) {
       ++frames_failed_;
     }
     // (A session closed meanwhile has abandoned its open window: Close().)
-    if (calibrate_this && !calibration_window_closed_ && !closed_) {
+    // Only lifted frames are collected: a window of frames no palm fits
+    // (the hand out of view, a detector's garbage) would close with nothing
+    // the calibrator can use.
+    if (calibrate_this && result.ok() && !calibration_window_closed_ && !closed_) {
       calibration_queue_.push_back(frame.keypoints);
       ++calibration_fed_;
       float collected;

@@ -525,6 +525,44 @@ TEST_F(ServiceTest, MalformedFramesGetPreciseStatusesAndTheStreamLivesOn) {
   EXPECT_EQ(info.frames_lifted(), 1u);
 }
 
+TEST_F(ServiceTest, FramesThatCannotBeLiftedAreNotCollectedForCalibration) {
+  Start();
+  SynthInput in = MakeSynthInput(52, 3);
+  v1::OpenSessionResponse open =
+      MustOpen(stub(), OpenRequest(in, "", v1::CALIBRATION_MODE_AUTO, /*frames=*/20));
+  ASSERT_EQ(open.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  StreamClient stream(stub(), open.session_id(), open.resume_token());
+  // Well-formed, but no palm fits keypoints that all lie on one pixel: the
+  // lift fails, with the input named as the cause.
+  for (uint64_t seq = 0; seq < 10; ++seq) {
+    v1::FrameIn f = in.frames[0];
+    f.set_seq(seq);
+    for (v1::Keypoint& k : *f.mutable_keypoints()) {
+      k.set_u_px(320);
+      k.set_v_px(240);
+    }
+    ASSERT_TRUE(stream.Write(f));
+    ASSERT_TRUE(stream.WaitForCount(seq + 1));  // one at a time: none is superseded
+  }
+  for (const v1::PoseOut& r : stream.replies()) {
+    EXPECT_EQ(r.status().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+    EXPECT_THAT(r.status().message(), HasSubstr("palm"));
+  }
+  // "The first calibration.frames lifted frames" (docs/service.md): none yet.
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_EQ(info.frames_failed(), 10u);
+  EXPECT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING);
+  EXPECT_FLOAT_EQ(info.calibration_progress(), 0.0f);
+  v1::FrameIn good = in.frames[1];
+  good.set_seq(10);
+  ASSERT_TRUE(stream.Write(good));
+  ASSERT_TRUE(stream.WaitForCount(11));
+  EXPECT_EQ(stream.replies().back().status().code(), 0);
+  ASSERT_TRUE(GetSession(stub(), open, &info).ok());
+  EXPECT_GT(info.calibration_progress(), 0.0f);
+}
+
 grpc::Status TryOpen(v1::HandLift::Stub* stub, const v1::OpenSessionRequest& req) {
   grpc::ClientContext ctx;
   ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
