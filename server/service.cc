@@ -816,6 +816,11 @@ grpc::ServerUnaryReactor* HandLiftService::DeleteProfile(grpc::CallbackServerCon
                                                          v1::DeleteProfileResponse* resp) {
   return RunUnary(ctx, "DeleteProfile", [this, req, resp]() -> absl::Status {
     if (auto s = ValidateUserId(req->user_id(), "user_id"); !s.ok()) return s;
+    // A calibration still running for this user would store its profile
+    // again after the delete: its sessions forget the store first.
+    for (const std::shared_ptr<Session>& s : registry_->All()) {
+      if (s->user_id() == req->user_id()) s->ForgetStoredProfile();
+    }
     auto existed = env_->store->Delete(req->user_id());
     if (!existed.ok()) {
       env_->metrics->StoreError("delete");

@@ -481,12 +481,20 @@ void Session::RunCalibration() {
          {"frames_used", result->frames_used},
          {"rms_px", result->rms_residual_px},
          {"scale_from_default", result->scale_from_default}});
+    bool store = false;
     if (!user_id_.empty()) {
+      absl::MutexLock lock(&mu_);
+      store = !profile_forgotten_;
+      storing_profile_ = store;
+    }
+    if (store) {
       if (absl::Status s = env_->store->Put(user_id_, *profile); !s.ok()) {
         env_->metrics->StoreError("put");
         Log(LogLevel::kError, "profile_store_put_failed",
             {{"session", id_}, {"user", user_id_}, {"error", s.ToString()}});
       }
+      absl::MutexLock lock(&mu_);
+      storing_profile_ = false;
     }
   } else {
     Log(LogLevel::kWarn, "calibration_failed",
@@ -545,6 +553,13 @@ void Session::Close(const grpc::Status& status) {
     dropped->sink->Dropped();
   }
   if (sink) sink->EndStream(status);
+}
+
+void Session::ForgetStoredProfile() {
+  absl::MutexLock lock(&mu_);
+  profile_forgotten_ = true;
+  mu_.Await(absl::Condition(
+      +[](bool* storing) { return !*storing; }, &storing_profile_));
 }
 
 bool Session::WaitForCalibration(absl::Time deadline) {

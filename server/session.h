@@ -166,6 +166,11 @@ class Session : public std::enable_shared_from_this<Session> {
   // pending any more; false at the deadline (the calibration then still
   // finishes, and stores, in the background).
   bool WaitForCalibration(absl::Time deadline);
+  // DeleteProfile for this session's user: a calibration of this session
+  // no longer stores its profile. Returns once no store of it is under
+  // way, so that a delete after it removes whatever was stored. The
+  // session goes on with the profile it has. Thread-safe.
+  void ForgetStoredProfile();
 
   // Unix-epoch ns of the last frame, attach or detach.
   int64_t last_activity_ns() const { return last_activity_ns_.load(std::memory_order_relaxed); }
@@ -244,6 +249,8 @@ class Session : public std::enable_shared_from_this<Session> {
   std::deque<Keypoints2D> calibration_queue_ ABSL_GUARDED_BY(mu_);
   bool calibration_task_running_ ABSL_GUARDED_BY(mu_) = false;
   bool calibration_solving_ ABSL_GUARDED_BY(mu_) = false;
+  bool profile_forgotten_ ABSL_GUARDED_BY(mu_) = false;  // ForgetStoredProfile()
+  bool storing_profile_ ABSL_GUARDED_BY(mu_) = false;
 
   uint64_t frames_received_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t frames_lifted_ ABSL_GUARDED_BY(mu_) = 0;

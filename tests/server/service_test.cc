@@ -1164,6 +1164,43 @@ TEST_F(ServiceTest, DrainFinishesACalibrationWhoseWindowClosed) {
   EXPECT_TRUE(stored.ok()) << stored.status();
 }
 
+// DeleteProfile while the user's calibration is being solved: the profile
+// must not come back once the solve is done.
+TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s =
+      MustOpen(stub(), OpenRequest(in, "hana", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
+  StreamClient stream(stub(), s.session_id(), s.resume_token());
+  ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
+  ASSERT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
+      << "calibrated before the delete; the test needs a longer feed";
+  grpc::ClientContext ctx;
+  v1::DeleteProfileRequest del;
+  del.set_user_id("hana");
+  v1::DeleteProfileResponse deleted;
+  ASSERT_TRUE(stub()->DeleteProfile(&ctx, del, &deleted).ok());
+  EXPECT_FALSE(deleted.existed());
+  // The calibration still completes: the session lifts with it.
+  ASSERT_TRUE(WaitForSession(
+      stub(), s,
+      [](const v1::SessionInfo& i) {
+        return i.calibration_state() != v1::CALIBRATION_STATE_CALIBRATING;
+      },
+      absl::Seconds(30)));
+  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
+  EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
+  stream.WritesDone();
+  ASSERT_TRUE(stream.Finish().ok());
+  ts_->server->Shutdown(absl::Seconds(30));
+  EXPECT_EQ(store_view->Get("hana").status().code(), absl::StatusCode::kNotFound);
+}
+
 }  // namespace
 }  // namespace handlift::server::testing
 
