@@ -57,7 +57,12 @@ absl::StatusOr<std::shared_ptr<FrameSink>> Session::Attach(std::shared_ptr<Frame
                                                            uint64_t stream_number) {
   Touch();
   absl::MutexLock lock(&mu_);
-  if (closed_) return absl::FailedPreconditionError(absl::StrCat("session ", id_, " is closed"));
+  // Closed between the registry's lookup and here: to the client, as gone as
+  // a session the lookup did not find (docs/service.md: NOT_FOUND).
+  if (closed_) {
+    return absl::NotFoundError(absl::StrCat("session_id: session '", id_,
+                                            "' was closed or expired as this stream attached"));
+  }
   if (draining_) return absl::UnavailableError("server is shutting down");
   if (stream_number != 0 && stream_number < highest_stream_number_) {
     return absl::AbortedError(absl::StrCat(
