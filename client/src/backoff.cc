@@ -8,6 +8,9 @@ namespace handlift::client::internal {
 std::string CheckBackoffPolicy(const BackoffPolicy& p) {
   if (p.initial.count() <= 0) return "reconnect.initial must be > 0 ms";
   if (p.max < p.initial) return "reconnect.max must be >= reconnect.initial";
+  // A delay in nanoseconds then fits int64 with any jitter (years of
+  // milliseconds would not: the conversion would be undefined).
+  if (p.max > std::chrono::hours(24)) return "reconnect.max must be at most 24 h";
   if (!(p.multiplier >= 1.0) || !std::isfinite(p.multiplier)) {
     return "reconnect.multiplier must be finite and >= 1";
   }

@@ -80,6 +80,12 @@ TEST(BackoffTest, BadPoliciesAreNamed) {
   EXPECT_EQ(CheckBackoffPolicy(BackoffPolicy{}), "");
   EXPECT_NE(CheckBackoffPolicy(Policy(0, 2, 100, 0)).find("initial"), std::string::npos);
   EXPECT_NE(CheckBackoffPolicy(Policy(100, 2, 50, 0)).find("max"), std::string::npos);
+  BackoffPolicy years = Policy(10, 2, 100, 0.5);
+  years.max = std::chrono::hours(24 * 365 * 400);  // 1.3e19 ns: beyond int64
+  EXPECT_NE(CheckBackoffPolicy(years).find("reconnect.max must be at most 24 h"),
+            std::string::npos);
+  years.max = std::chrono::hours(24);
+  EXPECT_EQ(CheckBackoffPolicy(years), "");
   EXPECT_NE(CheckBackoffPolicy(Policy(10, 0.5, 100, 0)).find("multiplier"), std::string::npos);
   EXPECT_NE(CheckBackoffPolicy(Policy(10, 2, 100, 1.0)).find("jitter"), std::string::npos);
   EXPECT_NE(CheckBackoffPolicy(Policy(10, 2, 100, 0, -1)).find("max_attempts"), std::string::npos);

@@ -59,7 +59,7 @@ struct CalibrationSettings {
 struct BackoffPolicy {
   std::chrono::milliseconds initial{50};
   double multiplier = 2.0;
-  std::chrono::milliseconds max{2000};
+  std::chrono::milliseconds max{2000};  // at most 24 h
   double jitter = 0.2;   // in [0, 1)
   int max_attempts = 0;  // consecutive failed attempts before giving up; 0 = until Close()
 };
