@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <tuple>
 #include <vector>
@@ -1173,6 +1174,10 @@ class FrameSolver {
           for (int k = 0; k < NumBones(f); ++k) cand.theta[f][k] += step(ChainParams(f) + 1 + k);
         }
         ClampToLimits(profile_, &cand);
+        if (cand.wrist.z() <= kMinDepth) {  // without the joints' cost
+          mu *= 10;
+          continue;
+        }
         Joints3 q2;
         const double c2 = TotalCost(cand, nullptr, nullptr, &q2);
         // The projection clamps a joint's depth, so the cost alone would
@@ -1319,36 +1324,35 @@ absl::StatusOr<Lifter> Lifter::Create(std::shared_ptr<const HandProfile> profile
   if (options.chain_iterations < 0 || options.chain_iterations > 1000) {
     return absl::InvalidArgumentError("lifter: chain_iterations must be in [0, 1000]");
   }
-  // Finite, and at least `lo` (above it when `open`): an infinite weight or
-  // threshold passes ">= 0" and then fails every lift.
-  const auto check = [](const char* name, double v, double lo, bool open) -> absl::Status {
-    if (std::isfinite(v) && (open ? v > lo : v >= lo)) return absl::OkStatus();
-    return absl::InvalidArgumentError(absl::StrCat("lifter: ", name, " must be finite and ",
-                                                   open ? "> " : ">= ", lo, ", got ", v));
+  // Every bound closed unless marked open; each value finite (an infinite
+  // weight or threshold passes ">= 0" and then fails every lift).
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  struct Range {
+    const char* name;
+    double value, lo, hi;
+    bool lo_open = false, hi_open = false;
   };
-  for (const absl::Status& s : {check("tolerance_px", options.tolerance_px, 0, false),
-                                check("prior_px", options.prior_px, 0, false),
-                                check("tilt_prior", options.tilt_prior, 0, false),
-                                check("collapse_px", options.collapse_px, 0, false),
-                                check("ray_plane_angle_deg", options.ray_plane_angle_deg, 0, false),
-                                check("flip_ratio", options.flip_ratio, 1, false),
-                                check("track_gate_sigmas", options.track_gate_sigmas, 0, true)}) {
-    if (!s.ok()) return s;
-  }
-  if (!(options.refine_tolerance >= 0 && options.refine_tolerance < 1)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("lifter: refine_tolerance must be in [0, 1), got ", options.refine_tolerance));
-  }
-  if (!(options.ray_plane_angle_deg <= 90)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "lifter: ray_plane_angle_deg must be in [0, 90], got ", options.ray_plane_angle_deg));
+  for (const Range& r : std::initializer_list<Range>{
+           {"tolerance_px", options.tolerance_px, 0, kInf, false, true},
+           {"prior_px", options.prior_px, 0, kInf, false, true},
+           {"tilt_prior", options.tilt_prior, 0, kInf, false, true},
+           {"collapse_px", options.collapse_px, 0, kInf, false, true},
+           {"ray_plane_angle_deg", options.ray_plane_angle_deg, 0, 90},
+           {"flip_ratio", options.flip_ratio, 1, kInf, false, true},
+           {"refine_tolerance", options.refine_tolerance, 0, 1, false, true},
+           {"track_gate_sigmas", options.track_gate_sigmas, 0, kInf, true, true},
+           {"track_model_agreement", options.track_model_agreement, 0, 1e6, false, true}}) {
+    const bool ok = std::isfinite(r.value) && (r.lo_open ? r.value > r.lo : r.value >= r.lo) &&
+                    (r.hi_open ? r.value < r.hi : r.value <= r.hi);
+    if (!ok) {
+      return absl::InvalidArgumentError(absl::StrCat("lifter: ", r.name, " must be finite and in ",
+                                                     r.lo_open ? "(" : "[", r.lo, ", ", r.hi,
+                                                     r.hi_open ? ")" : "]", ", got ", r.value));
+    }
   }
   if (options.track_search_every < 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("lifter: track_search_every must be >= 0, got ", options.track_search_every));
-  }
-  if (!(options.track_model_agreement >= 0 && options.track_model_agreement < 1e6)) {
-    return absl::InvalidArgumentError("lifter: track_model_agreement must be in [0, 1e6)");
   }
   auto tables = GetHandTables(*profile, options.tables);
   if (!tables.ok()) return tables.status();
@@ -1430,12 +1434,6 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
       return absl::InvalidArgumentError(
           absl::StrCat("keypoints: required joint ", j, " (", JointName(j), ") is missing"));
     }
-    if (keypoints.confidence[j] == 0.0f) {
-      return absl::InvalidArgumentError(absl::StrCat("keypoints: required joint ", j, " (",
-                                                     JointName(j),
-                                                     ") has confidence 0: the detector did not "
-                                                     "see it"));
-    }
   }
   const bool left = profile_->handedness == Handedness::kLeft;
   Observations obs;
@@ -1476,6 +1474,13 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
     obs.px[j] = left ? Eigen::Vector2d(2 * camera.cx - p.x(), p.y()) : p;
     obs.ray[j] = camera.Ray(obs.px[j]).normalized();
     obs.w[j] = std::max(1e-3, static_cast<double>(conf));
+  }
+  for (int j : kRequiredJoints) {
+    if (!obs.Has(j)) {  // present (checked above), so at confidence 0
+      return absl::InvalidArgumentError(
+          absl::StrCat("keypoints: required joint ", j, " (", JointName(j),
+                       ") has confidence 0: the detector did not see it"));
+    }
   }
   const Projector proj{camera.fx, camera.fy, camera.cx, camera.cy};
   FrameSolver solver(*profile_, palm_, *tables_, options_, proj, obs, previous,
