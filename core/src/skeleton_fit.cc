@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include <Eigen/SVD>
@@ -70,9 +71,12 @@ absl::Status CheckFrame(const Keypoints3D& k) {
 // Of the finite entries: a frame whose geometry is degenerate for one
 // statistic (coincident index and pinky MCPs make lambda 0/0) leaves it
 // out, and a NaN would break nth_element's ordering.
+// Values but none finite give NaN, which the profile's validation then
+// names, rather than a made-up 0.
 double Median(std::vector<double> v) {
+  const bool had_values = !v.empty();
   std::erase_if(v, [](double d) { return !std::isfinite(d); });
-  if (v.empty()) return 0;
+  if (v.empty()) return had_values ? std::numeric_limits<double>::quiet_NaN() : 0;
   const size_t mid = v.size() / 2;
   std::nth_element(v.begin(), v.begin() + mid, v.end());
   double m = v[mid];

@@ -893,7 +893,7 @@ TEST(CalibrateFrom3DTest, RecoversASyntheticUser) {
   EXPECT_FALSE(CalibrateFrom3D({}, Handedness::kLeft, HandProfile::DefaultAdult()).ok());
 }
 
-TEST(CalibrateFrom3DTest, AFewDegenerateFramesAreLeftOutOfTheMedians) {
+TEST(CalibrateFrom3DTest, DegenerateFramesAreLeftOutOfTheMediansAndOnlyDegenerateOnesFail) {
   // Coincident index and pinky MCPs make lambda and rho 0/0 in their frame;
   // here in a third of the frames.
   const SynthSequence s = Sequence(15, Handedness::kLeft, SynthCamera::kEgocentric, 200);
@@ -907,6 +907,12 @@ TEST(CalibrateFrom3DTest, AFewDegenerateFramesAreLeftOutOfTheMedians) {
   EXPECT_NEAR(p->rho, s.profile.rho, 1e-6);
   EXPECT_NEAR(p->kappa_little, s.profile.kappa_little, 1e-6);
   EXPECT_NEAR(p->palm_angle, s.profile.palm_angle, 1e-6);
+  // Degenerate in every frame: an error naming what the frames cannot give,
+  // not lambda clamped to 0.02 from a median of nothing.
+  for (Keypoints3D& f : frames) f.xyz[kPinkyMcp] = f.xyz[kIndexMcp];
+  p = CalibrateFrom3D(frames, Handedness::kLeft, HandProfile::DefaultAdult(Handedness::kLeft));
+  EXPECT_EQ(p.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(p.status().message().find("lambda"), std::string::npos) << p.status();
 }
 
 // The paper's Table 1 protocol on the shared STB sequence (left hand, joint 0
