@@ -221,7 +221,11 @@ class CalibratorImpl : public Calibrator {
     const bool mirror = handedness_ == Handedness::kLeft;
     Keypoints2D k;
     for (int j = 0; j < kNumJoints; ++j) {
-      if (!frame.Has(j) || frame.confidence[j] < options_.min_confidence) continue;
+      // Confidence 0 is "not seen" whatever min_confidence says.
+      if (!frame.Has(j) || frame.confidence[j] <= 0 ||
+          frame.confidence[j] < options_.min_confidence) {
+        continue;
+      }
       k.Set(j, mirror ? Mirror(camera_, frame.px[j]) : frame.px[j], frame.confidence[j]);
     }
     for (int j : kRequiredJoints) {
@@ -1052,7 +1056,8 @@ absl::StatusOr<std::unique_ptr<Calibrator>> Calibrator::Create(const CameraIntri
   if (auto s = camera.Validate(); !s.ok()) return s;
   if (auto s = initial.Validate(); !s.ok()) return s;
   if (!std::isfinite(options.known_kappa_index_m)) {
-    return absl::InvalidArgumentError("calibrator: known_kappa_index_m must be finite");
+    return absl::InvalidArgumentError(
+        absl::StrCat("known_kappa_index_m: must be finite, got ", options.known_kappa_index_m));
   }
   if (options.max_frames < 2 || options.max_frames > 2000) {
     return absl::InvalidArgumentError("calibrator: max_frames must be in [2, 2000]");
@@ -1082,6 +1087,11 @@ absl::StatusOr<std::unique_ptr<Calibrator>> Calibrator::Create(const CameraIntri
     start.middle_mcp_offset *= k;
     start.ring_mcp_offset *= k;
     scale_from_default = false;
+    if (absl::Status s = start.Validate(); !s.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("known_kappa_index_m: ", options.known_kappa_index_m,
+                       " m scales the start profile beyond its bounds: ", s.message()));
+    }
   }
   auto lifter = Lifter::Create(std::make_shared<const HandProfile>(start), CalibrationLiftOptions());
   if (!lifter.ok()) return lifter.status();
