@@ -174,20 +174,18 @@ void AppendFixed4(double v, std::string* out) {
   out->append(buf);
 }
 
-// The 1-based line of the first occurrence of "key" in a JSON text (for
-// messages about a field; 1 if it does not occur).
-int LineOfKey(const std::string& content, const std::string& key) {
-  const size_t at = content.find("\"" + key + "\"");
-  if (at == std::string::npos) return 1;
-  return 1 + static_cast<int>(
-                 std::count(content.begin(), content.begin() + static_cast<long>(at), '\n'));
-}
-
 // The 1-based line of byte `byte` of `content`.
 int LineOfByte(const std::string& content, size_t byte) {
   byte = std::min(byte, content.size());
   return 1 + static_cast<int>(
                  std::count(content.begin(), content.begin() + static_cast<long>(byte), '\n'));
+}
+
+// The 1-based line of the first occurrence of "key" in a JSON text (for
+// messages about a field; 1 if it does not occur).
+int LineOfKey(const std::string& content, const std::string& key) {
+  const size_t at = content.find("\"" + key + "\"");
+  return at == std::string::npos ? 1 : LineOfByte(content, at);
 }
 
 // A SAX pass that only records where parsing fails: nlohmann's out_of_range
