@@ -18,6 +18,10 @@ class MemoryProfileStore final : public ProfileStore {
     if (it == profiles_.end()) {
       return absl::NotFoundError(absl::StrCat("no profile stored for user '", user_id, "'"));
     }
+    if (absl::Status v = it->second.profile.Validate(); !v.ok()) {
+      return absl::DataLossError(absl::StrCat("the profile stored for user '", user_id,
+                                              "' cannot be used: ", v.message()));
+    }
     return it->second;
   }
   absl::Status Put(absl::string_view user_id, const HandProfile& profile) override {
@@ -41,6 +45,31 @@ class MemoryProfileStore final : public ProfileStore {
 };
 
 }  // namespace
+
+uint64_t ProfileDeleteGuard::Deletes(absl::string_view user_id) const {
+  absl::MutexLock lock(&mu_);
+  auto it = deletes_.find(user_id);
+  return it == deletes_.end() ? 0 : it->second;
+}
+
+absl::Status ProfileDeleteGuard::PutUnlessDeleted(ProfileStore* store, absl::string_view user_id,
+                                                  uint64_t deletes_seen,
+                                                  const HandProfile& profile) {
+  absl::MutexLock lock(&mu_);  // across the Put: a Delete waits for it
+  auto it = deletes_.find(user_id);
+  if (it != deletes_.end() && it->second != deletes_seen) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("the profile of user '", user_id,
+                     "' was deleted (DeleteProfile) after this session opened"));
+  }
+  return store->Put(user_id, profile);
+}
+
+absl::StatusOr<bool> ProfileDeleteGuard::Delete(ProfileStore* store, absl::string_view user_id) {
+  absl::MutexLock lock(&mu_);
+  ++deletes_[user_id];
+  return store->Delete(user_id);
+}
 
 std::unique_ptr<ProfileStore> NewMemoryProfileStore() {
   return std::make_unique<MemoryProfileStore>();

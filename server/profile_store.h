@@ -11,9 +11,11 @@
 #include <memory>
 #include <string>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "absl/synchronization/mutex.h"
 #include "handlift/core/hand_profile.h"
 
 namespace handlift::server {
@@ -31,6 +33,9 @@ class ProfileStore {
 
   // NotFound if nothing is stored under `user_id`; Unavailable/Internal/
   // DataLoss for a store that cannot be read (the message says why).
+  // DataLoss too, naming the user, for a stored profile that
+  // HandProfile::Validate() refuses (stored before its plausibility bounds,
+  // or written behind the server's back): callers get only usable profiles.
   virtual absl::StatusOr<StoredProfile> Get(absl::string_view user_id) = 0;
   // Replaces whatever is stored under `user_id`. Durable when it returns OK
   // (SQLite: committed to the WAL).
@@ -42,6 +47,29 @@ class ProfileStore {
   virtual absl::Status Flush() = 0;
   // "memory" or "sqlite:PATH", for logs.
   virtual std::string Describe() const = 0;
+};
+
+// Keeps DeleteProfile from being undone by a calibration that was running
+// when it came (its session may be closed by then, and out of the
+// registry): a calibration stores its user's profile only if that user was
+// not deleted since its session opened, checked and stored in one step
+// with the deletes. Thread-safe. Remembers a count per deleted user id.
+class ProfileDeleteGuard {
+ public:
+  // How often `user_id` was deleted so far: a session takes it when it
+  // opens.
+  uint64_t Deletes(absl::string_view user_id) const;
+  // store->Put(user_id, profile) unless `user_id` was deleted since
+  // Deletes() returned `deletes_seen`; then FailedPrecondition, nothing
+  // stored.
+  absl::Status PutUnlessDeleted(ProfileStore* store, absl::string_view user_id,
+                                uint64_t deletes_seen, const HandProfile& profile);
+  // store->Delete(user_id), counted.
+  absl::StatusOr<bool> Delete(ProfileStore* store, absl::string_view user_id);
+
+ private:
+  mutable absl::Mutex mu_;
+  absl::flat_hash_map<std::string, uint64_t> deletes_ ABSL_GUARDED_BY(mu_);
 };
 
 std::unique_ptr<ProfileStore> NewMemoryProfileStore();

@@ -81,6 +81,7 @@ absl::StatusOr<std::unique_ptr<HandliftServer>> HandliftServer::Start(
   s.env_.lift_pool = s.lift_pool_.get();
   s.env_.calibration_pool = s.calibration_pool_.get();
   s.env_.store = s.store_.get();
+  s.env_.profile_deletes = &s.profile_deletes_;
   s.env_.metrics = s.metrics_.get();
   s.env_.pose_pool = &s.pose_pool_;
   s.env_.lift_options = options.lift_options;

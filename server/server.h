@@ -100,6 +100,7 @@ class HandliftServer {
   std::unique_ptr<Metrics> metrics_;
   PosePool pose_pool_{1024};  // before env_ and the sessions: outlives them
   std::unique_ptr<ProfileStore> store_;
+  ProfileDeleteGuard profile_deletes_;
   std::unique_ptr<WorkerPool> lift_pool_;
   std::unique_ptr<WorkerPool> calibration_pool_;
   std::unique_ptr<WorkerPool> search_pool_;  // null unless lift_options.defer_periodic_search

@@ -7,6 +7,7 @@
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
+#include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -35,22 +36,6 @@ std::string RandomHex(int bytes) {
 
 absl::Status Invalid(absl::string_view field, absl::string_view what) {
   return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
-}
-
-// The profile stored under `user_id`, if the server can use it. A stored
-// profile HandProfile::Validate() refuses (stored before its plausibility
-// bounds, or written behind the server's back) is DATA_LOSS naming the user,
-// as the SQLite store reports a row that does not validate: the callers'
-// rules for a broken store apply (OpenSession opens with the default
-// profile, Lift fails).
-absl::StatusOr<StoredProfile> GetUsableProfile(ProfileStore* store, absl::string_view user_id) {
-  absl::StatusOr<StoredProfile> stored = store->Get(user_id);
-  if (!stored.ok()) return stored;
-  if (absl::Status v = stored->profile.Validate(); !v.ok()) {
-    return absl::DataLossError(
-        absl::StrCat("the profile stored for user '", user_id, "' cannot be used: ", v.message()));
-  }
-  return stored;
 }
 
 // ---------------------------------------------------------------------------
@@ -531,7 +516,7 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
     profile = std::make_shared<const HandProfile>(*std::move(p));
     source = v1::PROFILE_SOURCE_EXPLICIT;
   } else if (!req.user_id().empty() && !options_.echo) {
-    auto stored = GetUsableProfile(env_->store, req.user_id());
+    auto stored = env_->store->Get(req.user_id());
     if (stored.ok()) {
       HandProfile p = stored->profile;
       p.handedness = *handedness;  // one profile per user; the model mirrors
@@ -582,14 +567,13 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
     auto calibrator = Calibrator::Create(*camera, *handedness, *profile, copts);
     if (!calibrator.ok()) {
       registry_->Release();
-      // The start profile is valid (it is liftable): scaled to the known
-      // kappa_I it may not be.
-      if (kappa > 0) {
-        return Invalid("calibration.known_kappa_index_m",
-                       absl::StrCat(kappa, " m scales the start profile beyond its bounds: ",
-                                    calibrator.status().message()));
+      // The one option of the calibrator's that the request sets is named
+      // by its wire path.
+      const absl::Status& s = calibrator.status();
+      if (absl::StartsWith(s.message(), "known_kappa_index_m")) {
+        return absl::Status(s.code(), absl::StrCat("calibration.", s.message()));
       }
-      return calibrator.status();
+      return s;
     }
     params.calibrator = *std::move(calibrator);
   }
@@ -612,7 +596,8 @@ absl::Status HandLiftService::DoOpenSession(const v1::OpenSessionRequest& req,
         ->Remove(session->id(), token,
                  grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"), "shutdown")
         .IgnoreError();
-    return absl::UnavailableError("server is shutting down");
+    return absl::UnavailableError(
+        "server is shutting down (the drain began while this session was being opened)");
   }
 
   resp->set_session_id(session->id());
@@ -726,7 +711,7 @@ absl::Status HandLiftService::DoLift(const v1::LiftRequest& req, v1::LiftRespons
     source = v1::PROFILE_SOURCE_EXPLICIT;
   } else if (!req.user_id().empty()) {
     if (auto s = ValidateUserId(req.user_id(), "user_id"); !s.ok()) return s;
-    auto stored = GetUsableProfile(env_->store, req.user_id());
+    auto stored = env_->store->Get(req.user_id());
     if (!stored.ok()) return stored.status();
     HandProfile p = stored->profile;
     p.handedness = *handedness;
@@ -816,12 +801,9 @@ grpc::ServerUnaryReactor* HandLiftService::DeleteProfile(grpc::CallbackServerCon
                                                          v1::DeleteProfileResponse* resp) {
   return RunUnary(ctx, "DeleteProfile", [this, req, resp]() -> absl::Status {
     if (auto s = ValidateUserId(req->user_id(), "user_id"); !s.ok()) return s;
-    // A calibration still running for this user would store its profile
-    // again after the delete: its sessions forget the store first.
-    for (const std::shared_ptr<Session>& s : registry_->All()) {
-      if (s->user_id() == req->user_id()) s->ForgetStoredProfile();
-    }
-    auto existed = env_->store->Delete(req->user_id());
+    // Counted, so that a calibration running for this user (in an open
+    // session or a closed one) does not store its profile again after it.
+    auto existed = env_->profile_deletes->Delete(env_->store, req->user_id());
     if (!existed.ok()) {
       env_->metrics->StoreError("delete");
       return existed.status();

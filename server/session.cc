@@ -22,6 +22,7 @@ Session::Session(const SessionEnv* env, SessionParams params, Lifter lifter)
       id_(std::move(params.id)),
       resume_token_(std::move(params.resume_token)),
       user_id_(std::move(params.user_id)),
+      deletes_at_open_(env->profile_deletes->Deletes(user_id_)),
       camera_(params.camera),
       handedness_(params.handedness),
       echo_(params.echo),
@@ -486,20 +487,17 @@ void Session::RunCalibration() {
          {"frames_used", result->frames_used},
          {"rms_px", result->rms_residual_px},
          {"scale_from_default", result->scale_from_default}});
-    bool store = false;
     if (!user_id_.empty()) {
-      absl::MutexLock lock(&mu_);
-      store = !profile_forgotten_;
-      storing_profile_ = store;
-    }
-    if (store) {
-      if (absl::Status s = env_->store->Put(user_id_, *profile); !s.ok()) {
+      const absl::Status s = env_->profile_deletes->PutUnlessDeleted(env_->store, user_id_,
+                                                                     deletes_at_open_, *profile);
+      if (absl::IsFailedPrecondition(s)) {
+        Log(LogLevel::kInfo, "profile_not_stored",
+            {{"session", id_}, {"user", user_id_}, {"why", std::string(s.message())}});
+      } else if (!s.ok()) {
         env_->metrics->StoreError("put");
         Log(LogLevel::kError, "profile_store_put_failed",
             {{"session", id_}, {"user", user_id_}, {"error", s.ToString()}});
       }
-      absl::MutexLock lock(&mu_);
-      storing_profile_ = false;
     }
   } else {
     Log(LogLevel::kWarn, "calibration_failed",
@@ -558,13 +556,6 @@ void Session::Close(const grpc::Status& status) {
     dropped->sink->Dropped();
   }
   if (sink) sink->EndStream(status);
-}
-
-void Session::ForgetStoredProfile() {
-  absl::MutexLock lock(&mu_);
-  profile_forgotten_ = true;
-  mu_.Await(absl::Condition(
-      +[](bool* storing) { return !*storing; }, &storing_profile_));
 }
 
 bool Session::WaitForCalibration(absl::Time deadline) {

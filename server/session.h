@@ -67,6 +67,9 @@ struct SessionEnv {
   // (LiftOptions::defer_periodic_search); null: the next frame runs them.
   WorkerPool* search_pool = nullptr;
   ProfileStore* store = nullptr;
+  // Calibrations store through it, DeleteProfile deletes through it. Not
+  // null.
+  ProfileDeleteGuard* profile_deletes = nullptr;
   Metrics* metrics = nullptr;
   PosePool* pose_pool = nullptr;  // replies' Poses; nullptr: allocated per reply
   LiftOptions lift_options;
@@ -160,17 +163,13 @@ class Session : public std::enable_shared_from_this<Session> {
   // closed still completes and stores its profile (one still collecting is
   // abandoned). Idempotent.
   void Close(const grpc::Status& status);
-  // After Close(): waits until `deadline` for the frame in flight (which may
-  // close the calibration window) and for a calibration whose window closed
-  // to be solved and its profile stored. True if nothing of the kind is
+  // After Close(): waits until `deadline` for the frame in flight (so that
+  // the final counters include it; a closed session collects no frame) and
+  // for a calibration whose window closed to be solved and its profile
+  // stored. True if nothing of the kind is
   // pending any more; false at the deadline (the calibration then still
   // finishes, and stores, in the background).
   bool WaitForCalibration(absl::Time deadline);
-  // DeleteProfile for this session's user: a calibration of this session
-  // no longer stores its profile. Returns once no store of it is under
-  // way, so that a delete after it removes whatever was stored. The
-  // session goes on with the profile it has. Thread-safe.
-  void ForgetStoredProfile();
 
   // Unix-epoch ns of the last frame, attach or detach.
   int64_t last_activity_ns() const { return last_activity_ns_.load(std::memory_order_relaxed); }
@@ -200,6 +199,7 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string id_;
   const std::string resume_token_;
   const std::string user_id_;
+  const uint64_t deletes_at_open_;  // env_->profile_deletes->Deletes(user_id_)
   const CameraIntrinsics camera_;
   const Handedness handedness_;
   const bool echo_;
@@ -249,8 +249,6 @@ class Session : public std::enable_shared_from_this<Session> {
   std::deque<Keypoints2D> calibration_queue_ ABSL_GUARDED_BY(mu_);
   bool calibration_task_running_ ABSL_GUARDED_BY(mu_) = false;
   bool calibration_solving_ ABSL_GUARDED_BY(mu_) = false;
-  bool profile_forgotten_ ABSL_GUARDED_BY(mu_) = false;  // ForgetStoredProfile()
-  bool storing_profile_ ABSL_GUARDED_BY(mu_) = false;
 
   uint64_t frames_received_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t frames_lifted_ ABSL_GUARDED_BY(mu_) = 0;

@@ -963,7 +963,7 @@ namespace {
 
 TEST_F(ServiceTest, AnOpenSessionThatADrainOvertakesIsRefusedNotLeftOpen) {
   ServerOptions options = TestOptions();
-  options.test_open_delay = absl::Milliseconds(400);  // past the drain check, tables "building"
+  options.test_open_delay = absl::Milliseconds(1500);  // past the drain check, tables "building"
   Start(options);
   SynthInput in = MakeSynthInput(122, 1);
   grpc::Status opened;
@@ -972,11 +972,14 @@ TEST_F(ServiceTest, AnOpenSessionThatADrainOvertakesIsRefusedNotLeftOpen) {
     grpc::ClientContext ctx;
     opened = stub()->OpenSession(&ctx, OpenRequest(in), &resp);
   });
-  absl::SleepFor(absl::Milliseconds(150));
+  absl::SleepFor(absl::Milliseconds(500));
   ts_->server->Shutdown(absl::Seconds(5));  // waits for the OpenSession in flight
   open.join();
   // It used to be OK: a session inserted after the drain had closed them all.
   EXPECT_EQ(opened.error_code(), grpc::StatusCode::UNAVAILABLE) << opened.error_message();
+  // Refused by the check after the insert, not by the one on entry (which
+  // a slow start of the open would have hit instead).
+  EXPECT_THAT(opened.error_message(), HasSubstr("while this session was being opened"));
   EXPECT_TRUE(resp.session_id().empty());
 }
 
@@ -1199,6 +1202,40 @@ TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
   ASSERT_TRUE(stream.Finish().ok());
   ts_->server->Shutdown(absl::Seconds(30));
   EXPECT_EQ(store_view->Get("hana").status().code(), absl::StatusCode::kNotFound);
+}
+
+// The same when the session is closed (and out of the registry) before the
+// delete, its solve still running.
+TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByAClosedSessionsCalibration) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  options.close_calibration_wait = absl::ZeroDuration();  // CloseSession does not wait for it
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s =
+      MustOpen(stub(), OpenRequest(in, "ines", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
+  {
+    StreamClient stream(stub(), s.session_id(), s.resume_token());
+    ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
+    stream.WritesDone();
+    ASSERT_TRUE(stream.Finish().ok());
+  }
+  grpc::ClientContext close_ctx;
+  v1::CloseSessionRequest close;
+  close.set_session_id(s.session_id());
+  close.set_resume_token(s.resume_token());
+  v1::CloseSessionResponse closed;
+  ASSERT_TRUE(stub()->CloseSession(&close_ctx, close, &closed).ok());
+  ASSERT_EQ(closed.final_info().calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
+      << "calibrated before the delete; the test needs a longer feed";
+  grpc::ClientContext ctx;
+  v1::DeleteProfileRequest del;
+  del.set_user_id("ines");
+  v1::DeleteProfileResponse deleted;
+  ASSERT_TRUE(stub()->DeleteProfile(&ctx, del, &deleted).ok());
+  ts_->server->Shutdown(absl::Seconds(30));  // the solve finishes in the drain
+  EXPECT_EQ(store_view->Get("ines").status().code(), absl::StatusCode::kNotFound);
 }
 
 }  // namespace
