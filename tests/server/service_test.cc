@@ -1167,77 +1167,6 @@ TEST_F(ServiceTest, DrainFinishesACalibrationWhoseWindowClosed) {
   EXPECT_TRUE(stored.ok()) << stored.status();
 }
 
-// DeleteProfile while the user's calibration is being solved: the profile
-// must not come back once the solve is done.
-TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
-  ServerOptions options = TestOptions();
-  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
-  ProfileStore* const store_view = StartWithMemoryStore(options);
-  ASSERT_NE(ts_, nullptr);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s =
-      MustOpen(stub(), OpenRequest(in, "hana", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
-  StreamClient stream(stub(), s.session_id(), s.resume_token());
-  ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
-  v1::SessionInfo info;
-  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
-  ASSERT_EQ(info.calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
-      << "calibrated before the delete; the test needs a longer feed";
-  grpc::ClientContext ctx;
-  v1::DeleteProfileRequest del;
-  del.set_user_id("hana");
-  v1::DeleteProfileResponse deleted;
-  ASSERT_TRUE(stub()->DeleteProfile(&ctx, del, &deleted).ok());
-  EXPECT_FALSE(deleted.existed());
-  // The calibration still completes: the session lifts with it.
-  ASSERT_TRUE(WaitForSession(
-      stub(), s,
-      [](const v1::SessionInfo& i) {
-        return i.calibration_state() != v1::CALIBRATION_STATE_CALIBRATING;
-      },
-      absl::Seconds(30)));
-  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
-  EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
-  stream.WritesDone();
-  ASSERT_TRUE(stream.Finish().ok());
-  ts_->server->Shutdown(absl::Seconds(30));
-  EXPECT_EQ(store_view->Get("hana").status().code(), absl::StatusCode::kNotFound);
-}
-
-// The same when the session is closed (and out of the registry) before the
-// delete, its solve still running.
-TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByAClosedSessionsCalibration) {
-  ServerOptions options = TestOptions();
-  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
-  options.close_calibration_wait = absl::ZeroDuration();  // CloseSession does not wait for it
-  ProfileStore* const store_view = StartWithMemoryStore(options);
-  ASSERT_NE(ts_, nullptr);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s =
-      MustOpen(stub(), OpenRequest(in, "ines", v1::CALIBRATION_MODE_AUTO, /*frames=*/60));
-  {
-    StreamClient stream(stub(), s.session_id(), s.resume_token());
-    ASSERT_TRUE(StreamPaced(stream, in.frames, in.frames.size()));
-    stream.WritesDone();
-    ASSERT_TRUE(stream.Finish().ok());
-  }
-  grpc::ClientContext close_ctx;
-  v1::CloseSessionRequest close;
-  close.set_session_id(s.session_id());
-  close.set_resume_token(s.resume_token());
-  v1::CloseSessionResponse closed;
-  ASSERT_TRUE(stub()->CloseSession(&close_ctx, close, &closed).ok());
-  ASSERT_EQ(closed.final_info().calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
-      << "calibrated before the delete; the test needs a longer feed";
-  grpc::ClientContext ctx;
-  v1::DeleteProfileRequest del;
-  del.set_user_id("ines");
-  v1::DeleteProfileResponse deleted;
-  ASSERT_TRUE(stub()->DeleteProfile(&ctx, del, &deleted).ok());
-  ts_->server->Shutdown(absl::Seconds(30));  // the solve finishes in the drain
-  EXPECT_EQ(store_view->Get("ines").status().code(), absl::StatusCode::kNotFound);
-}
-
 }  // namespace
 }  // namespace handlift::server::testing
 
@@ -1329,6 +1258,61 @@ TEST_F(ServiceTest, CloseSessionPastItsWaitLeavesTheSolveToFinishAndStore) {
 
 // A session closed while its window is still open abandons the calibration,
 // and its final_info says so rather than CALIBRATING.
+grpc::Status DeleteProfile(v1::HandLift::Stub* stub, const std::string& user,
+                           v1::DeleteProfileResponse* resp) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(30)));
+  v1::DeleteProfileRequest req;
+  req.set_user_id(user);
+  return stub->DeleteProfile(&ctx, req, resp);
+}
+
+// DeleteProfile while the user's calibration is being solved: the profile
+// must not come back once the solve is done.
+TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "hana");
+  v1::DeleteProfileResponse deleted;
+  ASSERT_TRUE(DeleteProfile(stub(), "hana", &deleted).ok());
+  EXPECT_FALSE(deleted.existed());
+  // The calibration still completes: the session lifts with it.
+  ASSERT_TRUE(WaitForSession(
+      stub(), s,
+      [](const v1::SessionInfo& i) {
+        return i.calibration_state() != v1::CALIBRATION_STATE_CALIBRATING;
+      },
+      absl::Seconds(30)));
+  v1::SessionInfo info;
+  ASSERT_TRUE(GetSession(stub(), s, &info).ok());
+  EXPECT_EQ(info.profile_source(), v1::PROFILE_SOURCE_CALIBRATED);
+  ts_->server->Shutdown(absl::Seconds(30));
+  EXPECT_EQ(store_view->Get("hana").status().code(), absl::StatusCode::kNotFound);
+}
+
+// The same when the session is closed (and out of the registry) before the
+// delete, its solve still running.
+TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByAClosedSessionsCalibration) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
+  options.close_calibration_wait = absl::ZeroDuration();  // CloseSession does not wait for it
+  ProfileStore* const store_view = StartWithMemoryStore(options);
+  ASSERT_NE(ts_, nullptr);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "ines");
+  v1::CloseSessionResponse closed;
+  ASSERT_TRUE(Close(stub(), s, &closed).ok());
+  ASSERT_EQ(closed.final_info().calibration_state(), v1::CALIBRATION_STATE_CALIBRATING)
+      << "calibrated before the delete; the test needs a longer feed";
+  v1::DeleteProfileResponse deleted;
+  ASSERT_TRUE(DeleteProfile(stub(), "ines", &deleted).ok());
+  ts_->server->Shutdown(absl::Seconds(30));  // the solve finishes in the drain
+  EXPECT_EQ(store_view->Get("ines").status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(ServiceTest, CloseSessionWithTheWindowOpenReportsTheCalibrationAbandoned) {
   ProfileStore* const store = StartWithMemoryStore(TestOptions());
   ASSERT_NE(ts_, nullptr);
