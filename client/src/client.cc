@@ -101,6 +101,18 @@ struct Connection {
   std::unique_ptr<grpc::health::v1::Health::Stub> health;
 };
 
+// The CloseSession RPC for session `id`, within the connection's rpc_timeout.
+grpc::Status CloseSessionRpc(const Connection& conn, const std::string& id,
+                             const std::string& token) {
+  grpc::ClientContext ctx;
+  SetDeadline(&ctx, conn.options.rpc_timeout);
+  v1::CloseSessionRequest req;
+  req.set_session_id(id);
+  req.set_resume_token(token);
+  v1::CloseSessionResponse resp;
+  return conn.stub->CloseSession(&ctx, req, &resp);
+}
+
 class SessionImpl final : public Session {
  public:
   SessionImpl(std::shared_ptr<Connection> conn, SessionOptions options,
@@ -217,13 +229,7 @@ class SessionImpl final : public Session {
       server_knows = !session_lost_;
     }
     if (server_knows) {
-      grpc::ClientContext ctx;
-      SetDeadline(&ctx, conn_->options.rpc_timeout);
-      v1::CloseSessionRequest req;
-      req.set_session_id(id);
-      req.set_resume_token(token);
-      v1::CloseSessionResponse resp;
-      status = conn_->stub->CloseSession(&ctx, req, &resp);
+      status = CloseSessionRpc(*conn_, id, token);
       // Already gone at the server (idle expiry) is what Close() wanted.
       if (status.error_code() == grpc::StatusCode::NOT_FOUND) status = grpc::Status::OK;
     }
@@ -669,13 +675,7 @@ class ClientImpl final : public Client {
   // one of its --max-sessions slots until the idle expiry).
   void CloseOnServer(const std::string& id, const std::string& token) noexcept {
     try {
-      grpc::ClientContext ctx;
-      SetDeadline(&ctx, conn_->options.rpc_timeout);
-      v1::CloseSessionRequest req;
-      req.set_session_id(id);
-      req.set_resume_token(token);
-      v1::CloseSessionResponse resp;
-      conn_->stub->CloseSession(&ctx, req, &resp);
+      CloseSessionRpc(*conn_, id, token);
     } catch (...) {
     }
   }
