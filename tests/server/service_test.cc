@@ -795,6 +795,15 @@ grpc::Status GetProfile(v1::HandLift::Stub* stub, const std::string& user,
   return stub->GetProfile(&ctx, req, resp);
 }
 
+grpc::Status DeleteProfile(v1::HandLift::Stub* stub, const std::string& user,
+                           v1::DeleteProfileResponse* resp) {
+  grpc::ClientContext ctx;
+  ctx.set_deadline(DeadlineIn(absl::Seconds(10)));
+  v1::DeleteProfileRequest req;
+  req.set_user_id(user);
+  return stub->DeleteProfile(&ctx, req, resp);
+}
+
 // Profiles the lifter could not use (a bone ratio the tables quantise to 0,
 // a finger length that overflows) and profiles in millimetres are refused
 // by name, so that a stored profile never locks its user out.
@@ -1258,15 +1267,6 @@ TEST_F(ServiceTest, CloseSessionPastItsWaitLeavesTheSolveToFinishAndStore) {
 
 // A session closed while its window is still open abandons the calibration,
 // and its final_info says so rather than CALIBRATING.
-grpc::Status DeleteProfile(v1::HandLift::Stub* stub, const std::string& user,
-                           v1::DeleteProfileResponse* resp) {
-  grpc::ClientContext ctx;
-  ctx.set_deadline(DeadlineIn(absl::Seconds(30)));
-  v1::DeleteProfileRequest req;
-  req.set_user_id(user);
-  return stub->DeleteProfile(&ctx, req, resp);
-}
-
 // DeleteProfile while the user's calibration is being solved: the profile
 // must not come back once the solve is done.
 TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
