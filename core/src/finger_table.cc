@@ -50,6 +50,16 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
   t.inv_cell_ = inv_cell;
   int samples = options.samples_per_joint;
   if (samples == 0) samples = num_bones == 3 ? std::max(48, n / 2) : std::max(256, 4 * n);
+  // A build votes samples^num_bones poses: 4096 per joint of a 3-bone
+  // finger would be 6.9e10 of them, hours inside Lifter::Create. 1024^3 (the
+  // most the automatic choice takes) is the bound; a 2-bone finger's 4096^2
+  // is within it.
+  constexpr double kMaxVotes = 1024.0 * 1024.0 * 1024.0;
+  if (std::pow(static_cast<double>(samples), num_bones) > kMaxVotes) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "finger table: samples_per_joint ", samples, " makes ", samples, "^", num_bones,
+        " poses to build from, more than 1024^3: at most 1024 for a 3-bone finger"));
+  }
 
   // Pass 1: every sampled compliant pose votes for the cell its tip lands
   // in; the cell keeps the least-l1 pose (the paper's "most probable").

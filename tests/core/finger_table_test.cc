@@ -144,6 +144,15 @@ TEST(FingerTableTest, RejectsBadInput) {
   EXPECT_FALSE(FingerTable::Build(3, {1, -1, 1}, lo, hi, {}).ok());
   EXPECT_FALSE(FingerTable::Build(3, {1, 1, 1}, hi, lo, {}).ok());
   EXPECT_FALSE(FingerTable::Build(3, {1, 1, 1}, lo, hi, {4, 0}).ok());
+  // 4096 samples per joint passed the range check: 6.9e10 poses, hours of
+  // build (the old code would hold this test that long). Refused, naming
+  // the option.
+  auto huge = FingerTable::Build(3, {1, 1, 1}, lo, hi, {64, 4096});
+  EXPECT_EQ(huge.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(huge.status().message().find("samples_per_joint 4096"), std::string::npos)
+      << huge.status();
+  EXPECT_FALSE(FingerTable::Build(3, {1, 1, 1}, lo, hi, {64, 1025}).ok());
+  EXPECT_TRUE(FingerTable::Build(2, {1, 1, 1}, lo, hi, {64, 1025}).ok());  // 1e6 poses
 }
 
 TEST(FingerTableTest, CacheSharesTablesAcrossHandSizes) {
