@@ -26,7 +26,9 @@ namespace handlift {
 
 struct FingerTableOptions {
   int cells_per_side = 128;   // grid resolution over [-1, 1]^2 (x finger length)
-  int samples_per_joint = 0;  // angle samples per joint when building; 0 = auto
+  // Angle samples per joint when building; 0 = auto. In [0, 4096], and at
+  // most 1024 for a 3-bone finger (1024^3 poses to vote).
+  int samples_per_joint = 0;
   friend bool operator==(const FingerTableOptions&,
                          const FingerTableOptions&) = default;
 };
