@@ -1438,11 +1438,15 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
   const bool left = profile_->handedness == Handedness::kLeft;
   Observations obs;
   obs.mask = keypoints.present & kAllJointsMask;
+  const auto absent = [&obs](int j) {
+    obs.mask &= ~(JointMask{1} << j);
+    obs.px[j] = Eigen::Vector2d::Zero();
+    obs.ray[j] = Eigen::Vector3d::UnitZ();
+    obs.w[j] = 0;
+  };
   for (int j = 0; j < kNumJoints; ++j) {
     if (!obs.Has(j)) {
-      obs.px[j] = Eigen::Vector2d::Zero();
-      obs.ray[j] = Eigen::Vector3d::UnitZ();
-      obs.w[j] = 0;
+      absent(j);
       continue;
     }
     const Eigen::Vector2d& p = keypoints.px[j];
@@ -1463,11 +1467,7 @@ absl::StatusOr<LiftResult> Lifter::LiftFrame(const Keypoints2D& keypoints,
                                                      ") confidence must be in [0, 1], got ", conf));
     }
     if (conf == 0.0f) {
-      // A detector's "not seen", as on the wire (server/convert.cc): absent.
-      obs.mask &= ~(JointMask{1} << j);
-      obs.px[j] = Eigen::Vector2d::Zero();
-      obs.ray[j] = Eigen::Vector3d::UnitZ();
-      obs.w[j] = 0;
+      absent(j);  // a detector's "not seen", as on the wire (server/convert.cc)
       continue;
     }
     // A left hand is lifted as the right hand of the mirrored image.
