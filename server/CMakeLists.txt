@@ -16,6 +16,7 @@ add_library(handlift_server_lib
   session.cc
   session_registry.cc
   sqlite_profile_store.cc
+  timer.cc
   worker_pool.cc)
 target_include_directories(handlift_server_lib PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(handlift_server_lib

@@ -13,6 +13,7 @@ handlift_add_test(server_profile_store_test SOURCES profile_store_test.cc
 handlift_add_test(server_config_test SOURCES config_test.cc LIBS handlift_server_lib)
 handlift_add_test(server_pose_pool_test SOURCES pose_pool_test.cc LIBS handlift_server_lib)
 handlift_add_test(server_worker_pool_test SOURCES worker_pool_test.cc LIBS handlift_server_lib)
+handlift_add_test(server_timer_test SOURCES timer_test.cc LIBS handlift_server_lib)
 handlift_add_test(server_service_test SOURCES service_test.cc LIBS handlift_server_test_util)
 handlift_add_test(server_spawned_test SOURCES spawned_server_test.cc LIBS handlift_server_test_util)
 target_compile_definitions(server_spawned_test PRIVATE
