@@ -179,6 +179,8 @@ void HandliftServer::Shutdown(absl::Duration deadline_in) {
   // Streams finish once their queued replies are written; unary RPCs
   // already queued complete.
   const bool rpcs_done = service_ ? service_->WaitForRpcs(deadline) : true;
+  // A CloseSession still waiting for a calibration is answered now.
+  if (service_) service_->StopWaitingCloses();
   if (grpc_server_) {
     // Every RPC of ours is over (or the deadline passed): gRPC's shutdown
     // only has idle connections left, whose graceful GOAWAY would wait for

@@ -426,23 +426,26 @@ grpc::ServerUnaryReactor* HandLiftService::RunUnary(grpc::CallbackServerContext*
                                                     const char* method,
                                                     absl::AnyInvocable<absl::Status() &&> work) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
-  Metrics* metrics = env_->metrics;
   RpcStarted();
-  auto task = [this, reactor, method, metrics, work = std::move(work)]() mutable {
-    absl::Status s = std::move(work)();
-    if (!s.ok()) {
-      metrics->RpcError(method, s.code());
-      Log(s.code() == absl::StatusCode::kInternal ? LogLevel::kError : LogLevel::kInfo, "rpc_error",
-          {{"method", method}, {"status", s.ToString()}});
-    }
-    reactor->Finish(ToGrpcStatus(s));
-    RpcDone();
+  auto task = [this, reactor, method, work = std::move(work)]() mutable {
+    FinishUnary(reactor, method, std::move(work)());
   };
   if (!control_pool_->Post(std::move(task))) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
     RpcDone();
   }
   return reactor;
+}
+
+void HandLiftService::FinishUnary(grpc::ServerUnaryReactor* reactor, const char* method,
+                                  const absl::Status& s) {
+  if (!s.ok()) {
+    env_->metrics->RpcError(method, s.code());
+    Log(s.code() == absl::StatusCode::kInternal ? LogLevel::kError : LogLevel::kInfo, "rpc_error",
+        {{"method", method}, {"status", s.ToString()}});
+  }
+  reactor->Finish(ToGrpcStatus(s));
+  RpcDone();
 }
 
 void HandLiftService::RpcStarted() {
@@ -624,43 +627,93 @@ grpc::ServerUnaryReactor* HandLiftService::OpenSession(grpc::CallbackServerConte
   return RunUnary(ctx, "OpenSession", [this, req, resp] { return DoOpenSession(*req, resp); });
 }
 
+struct HandLiftService::PendingClose {
+  PendingClose(grpc::ServerUnaryReactor* reactor, v1::CloseSessionResponse* resp,
+               std::shared_ptr<Session> session)
+      : reactor(reactor), resp(resp), session(std::move(session)) {}
+
+  grpc::ServerUnaryReactor* const reactor;
+  v1::CloseSessionResponse* const resp;
+  absl::Mutex mu;
+  // Until answered; then the session's own callback (if it is still
+  // registered) no longer keeps the session alive through this.
+  std::shared_ptr<Session> session ABSL_GUARDED_BY(mu);
+  Timer::Id deadline_timer ABSL_GUARDED_BY(mu) = 0;
+};
+
 grpc::ServerUnaryReactor* HandLiftService::CloseSession(grpc::CallbackServerContext* ctx,
                                                         const v1::CloseSessionRequest* req,
                                                         v1::CloseSessionResponse* resp) {
-  return RunUnary(ctx, "CloseSession", [this, ctx, req, resp]() -> absl::Status {
-    if (req->session_id().empty()) return Invalid("session_id", "required");
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  RpcStarted();
+  auto task = [this, ctx, req, resp, reactor] {
+    if (req->session_id().empty()) {
+      return FinishUnary(reactor, "CloseSession", Invalid("session_id", "required"));
+    }
     auto session =
         registry_->Remove(req->session_id(), req->resume_token(), grpc::Status::OK, "closed");
-    if (!session.ok()) return session.status();
+    if (!session.ok()) return FinishUnary(reactor, "CloseSession", session.status());
     // A calibration whose window had closed is solved and stored before the
-    // reply (the proto's promise), within a bound: this holds a control
-    // thread. Never past the client's deadline, so that the client still
-    // learns that its session is closed.
+    // reply (the proto's promise), within a bound. Never past the client's
+    // deadline, so that the client still learns that its session is closed.
     absl::Time deadline = absl::Now() + options_.close_calibration_wait;
     if (const auto client = ctx->deadline();
         client != std::chrono::system_clock::time_point::max()) {
       deadline = std::min(deadline, absl::FromChrono(client) - absl::Milliseconds(100));
     }
-    const bool settled = (*session)->WaitForCalibration(deadline);
-    v1::SessionInfo* info = resp->mutable_final_info();
-    *info = (*session)->Info();
-    const bool pending = !settled && info->calibration_state() == v1::CALIBRATION_STATE_CALIBRATING;
-    if (pending) {
-      info->set_calibration_message(absl::StrCat(
-          "calibration still solving when the session closed (CloseSession waits at most ",
-          absl::FormatDuration(options_.close_calibration_wait),
-          ", and not past the call's deadline); it finishes in the background",
-          info->user_id().empty()
-              ? std::string(" (an anonymous session: nothing is stored)")
-              : absl::StrCat(" and stores its profile for user '", info->user_id(), "'")));
+    auto close = std::make_shared<PendingClose>(reactor, resp, *session);
+    const Timer::Id timer =
+        close_timer_.Schedule(deadline, [this, close] { AnswerClose(close, /*settled=*/false); });
+    bool answered;
+    {
+      absl::MutexLock lock(&close->mu);
+      answered = close->session == nullptr;
+      close->deadline_timer = timer;
     }
-    Log(LogLevel::kInfo, "session_close",
-        {{"session", req->session_id()},
-         {"frames", info->frames_received()},
-         {"dropped", info->frames_dropped()},
-         {"calibration_pending", pending}});
-    return absl::OkStatus();
-  });
+    if (answered) {
+      close_timer_.Cancel(timer);
+      return;
+    }
+    (*session)->NotifyWhenSettled([this, close] { AnswerClose(close, /*settled=*/true); });
+  };
+  if (!control_pool_->Post(std::move(task))) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
+    RpcDone();
+  }
+  return reactor;
+}
+
+void HandLiftService::AnswerClose(const std::shared_ptr<PendingClose>& close, bool settled) {
+  std::shared_ptr<Session> session;
+  Timer::Id timer;
+  {
+    absl::MutexLock lock(&close->mu);
+    if (close->session == nullptr) return;
+    session = std::move(close->session);
+    close->session = nullptr;
+    timer = close->deadline_timer;
+  }
+  // (The timer's callback holds `close`; from the timer's own thread this
+  // is a no-op.)
+  if (settled && timer != 0) close_timer_.Cancel(timer);
+  v1::SessionInfo* info = close->resp->mutable_final_info();
+  *info = session->Info();
+  const bool pending = !settled && info->calibration_state() == v1::CALIBRATION_STATE_CALIBRATING;
+  if (pending) {
+    info->set_calibration_message(absl::StrCat(
+        "calibration still solving when the session closed (CloseSession waits at most ",
+        absl::FormatDuration(options_.close_calibration_wait),
+        ", and not past the call's deadline); it finishes in the background",
+        info->user_id().empty()
+            ? std::string(" (an anonymous session: nothing is stored)")
+            : absl::StrCat(" and stores its profile for user '", info->user_id(), "'")));
+  }
+  Log(LogLevel::kInfo, "session_close",
+      {{"session", info->session_id()},
+       {"frames", info->frames_received()},
+       {"dropped", info->frames_dropped()},
+       {"calibration_pending", pending}});
+  FinishUnary(close->reactor, "CloseSession", absl::OkStatus());
 }
 
 grpc::ServerUnaryReactor* HandLiftService::GetSession(grpc::CallbackServerContext* ctx,

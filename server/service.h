@@ -17,6 +17,7 @@
 #include "handlift/v1/handlift.grpc.pb.h"
 #include "server/session.h"
 #include "server/session_registry.h"
+#include "server/timer.h"
 
 namespace handlift::server {
 
@@ -27,7 +28,9 @@ struct ServiceOptions {
   CalibratorOptions calibrator;  // known_kappa_index_m comes per session
   // CloseSession waits at most this long (and never past the client's
   // deadline) for a calibration whose window had closed to be solved and
-  // stored, so that its final_info and the store show the result.
+  // stored, so that its final_info and the store show the result. The wait
+  // holds no thread: the reply is sent by whichever comes first, the
+  // session settling or a timer.
   absl::Duration close_calibration_wait = absl::Seconds(5);
   // Tests only: OpenSession sleeps this long after its drain check, as a
   // slow table build would.
@@ -78,6 +81,10 @@ class HandLiftService final : public v1::HandLift::CallbackService {
   bool WaitForRpcs(absl::Time deadline);
   void RpcStarted();
   void RpcDone();
+  // Answers every CloseSession still waiting for a calibration at once (as
+  // its deadline would); later ones do not wait. For the drain, before
+  // gRPC's shutdown, which waits for every call to be answered.
+  void StopWaitingCloses() { close_timer_.Shutdown(); }
 
   SessionRegistry* registry() const { return registry_; }
   const SessionEnv* env() const { return env_; }
@@ -87,6 +94,13 @@ class HandLiftService final : public v1::HandLift::CallbackService {
   // Runs `work` on the control pool and finishes the RPC with its status.
   grpc::ServerUnaryReactor* RunUnary(grpc::CallbackServerContext* ctx, const char* method,
                                      absl::AnyInvocable<absl::Status() &&> work);
+  // Counts an error, logs it, finishes the RPC and RpcDone().
+  void FinishUnary(grpc::ServerUnaryReactor* reactor, const char* method, const absl::Status& s);
+  // A CloseSession reply waiting for its session to settle.
+  struct PendingClose;
+  // Sends a pending CloseSession reply, once (later calls return): `settled`
+  // if the session settled, false if the wait's deadline came first.
+  void AnswerClose(const std::shared_ptr<PendingClose>& close, bool settled);
 
   const SessionEnv* const env_;
   WorkerPool* const control_pool_;
@@ -95,6 +109,7 @@ class HandLiftService final : public v1::HandLift::CallbackService {
   std::atomic<bool> draining_{false};
   absl::Mutex rpc_mu_;
   int active_rpcs_ ABSL_GUARDED_BY(rpc_mu_) = 0;
+  Timer close_timer_;  // CloseSession's waits for a calibration
 };
 
 // User ids: 1-128 bytes of [A-Za-z0-9._:@-]. InvalidArgument naming `field`.

@@ -216,12 +216,15 @@ bool Session::Submit(const std::shared_ptr<FrameSink>& sink, IncomingFrame frame
     auto task = [self, w = std::move(work)] { self->Process(w); };
     if (!env_->lift_pool->Post(std::move(task))) {
       // The pool stops only after every session drained; not answered.
+      std::vector<absl::AnyInvocable<void() &&>> settled;
       {
         absl::MutexLock lock(&mu_);
         in_flight_ = false;
         ++frames_dropped_;
+        settled = TakeSettledCallbacksLocked();
       }
       sink->Dropped();
+      RunAll(std::move(settled));
     }
   }
   return claimed;
@@ -349,6 +352,7 @@ void Session::Process(const Work& work) {
     if (!env_->calibration_pool->Post([self] { self->RunCalibration(); })) {
       absl::MutexLock lock(&mu_);
       calibration_task_running_ = false;
+      // (Not settled: this frame is still in flight.)
     }
   }
 
@@ -374,6 +378,7 @@ void Session::Process(const Work& work) {
   }
 
   std::optional<Work> next;
+  std::vector<absl::AnyInvocable<void() &&>> settled;
   {
     absl::MutexLock lock(&mu_);
     frames_dropped_ += discarded;
@@ -382,8 +387,10 @@ void Session::Process(const Work& work) {
       waiting_.reset();
     } else {
       in_flight_ = false;
+      settled = TakeSettledCallbacksLocked();
     }
   }
+  RunAll(std::move(settled));
   if (next) {
     // Re-posted rather than looped so sessions share the pool fairly.
     auto self = shared_from_this();
@@ -394,13 +401,25 @@ void Session::Process(const Work& work) {
         absl::MutexLock lock(&mu_);
         in_flight_ = false;
         ++frames_dropped_;
+        settled = TakeSettledCallbacksLocked();
       }
       next_sink->Dropped();
+      RunAll(std::move(settled));
     }
   }
 }
 
 void Session::RunCalibration() {
+  RunCalibrationTask();
+  std::vector<absl::AnyInvocable<void() &&>> settled;
+  {
+    absl::MutexLock lock(&mu_);
+    settled = TakeSettledCallbacksLocked();
+  }
+  RunAll(std::move(settled));
+}
+
+void Session::RunCalibrationTask() {
   // Feed what has been collected, a frame at a time; Solve() once the
   // window closed.
   while (true) {
@@ -560,10 +579,32 @@ void Session::Close(const grpc::Status& status) {
 
 bool Session::WaitForCalibration(absl::Time deadline) {
   absl::MutexLock lock(&mu_);
-  auto settled = [this]() ABSL_SHARED_LOCKS_REQUIRED(mu_) {
-    return !in_flight_ && !(calibration_window_closed_ && calibration_task_running_);
-  };
+  auto settled = [this]() ABSL_SHARED_LOCKS_REQUIRED(mu_) { return SettledLocked(); };
   return mu_.AwaitWithDeadline(absl::Condition(&settled), deadline);
+}
+
+void Session::NotifyWhenSettled(absl::AnyInvocable<void() &&> settled) {
+  {
+    absl::MutexLock lock(&mu_);
+    if (!SettledLocked()) {
+      on_settled_.push_back(std::move(settled));
+      return;
+    }
+  }
+  std::move(settled)();
+}
+
+bool Session::SettledLocked() const {
+  return !in_flight_ && !(calibration_window_closed_ && calibration_task_running_);
+}
+
+std::vector<absl::AnyInvocable<void() &&>> Session::TakeSettledCallbacksLocked() {
+  if (on_settled_.empty() || !SettledLocked()) return {};
+  return std::exchange(on_settled_, {});
+}
+
+void Session::RunAll(std::vector<absl::AnyInvocable<void() &&>> callbacks) {
+  for (auto& callback : callbacks) std::move(callback)();
 }
 
 v1::SessionInfo Session::Info() const {

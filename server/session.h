@@ -23,9 +23,11 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <grpcpp/support/status.h>
 
+#include "absl/functional/any_invocable.h"
 #include "absl/status/status.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
@@ -170,6 +172,14 @@ class Session : public std::enable_shared_from_this<Session> {
   // pending any more; false at the deadline (the calibration then still
   // finishes, and stores, in the background).
   bool WaitForCalibration(absl::Time deadline);
+  // After Close(): calls `settled` once nothing WaitForCalibration() waits
+  // for is pending: at once, on the caller's thread, if nothing is; else on
+  // the thread that finishes the last of it (a lift or calibration thread;
+  // `settled` must be short and must not call back into this session under
+  // a lock of the caller's). Not called if that never happens (a pool shut
+  // down with the work still queued), and then destroyed with the session.
+  // For a reply that waits without holding a thread (CloseSession).
+  void NotifyWhenSettled(absl::AnyInvocable<void() &&> settled);
 
   // Unix-epoch ns of the last frame, attach or detach.
   int64_t last_activity_ns() const { return last_activity_ns_.load(std::memory_order_relaxed); }
@@ -187,13 +197,21 @@ class Session : public std::enable_shared_from_this<Session> {
   std::unique_ptr<v1::Pose> NewPose() const {
     return env_->pose_pool != nullptr ? env_->pose_pool->Get() : std::make_unique<v1::Pose>();
   }
+  // RunCalibrationTask(), then the NotifyWhenSettled() callbacks it settled.
   void RunCalibration();
+  void RunCalibrationTask();
   // The calibration's window can no longer close: TRACKING with the start
   // profile, and the message says why. No-op unless CALIBRATING.
   void AbandonCalibrationLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void FillReplyStateLocked(v1::PoseOut* out) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   v1::SessionState StateLocked() const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   void Touch();
+  bool SettledLocked() const ABSL_SHARED_LOCKS_REQUIRED(mu_);
+  // The NotifyWhenSettled() callbacks due, if settled (empty otherwise); the
+  // caller runs them once it has released mu_.
+  std::vector<absl::AnyInvocable<void() &&>> TakeSettledCallbacksLocked()
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  static void RunAll(std::vector<absl::AnyInvocable<void() &&>> callbacks);
 
   const SessionEnv* const env_;
   const std::string id_;
@@ -249,6 +267,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::deque<Keypoints2D> calibration_queue_ ABSL_GUARDED_BY(mu_);
   bool calibration_task_running_ ABSL_GUARDED_BY(mu_) = false;
   bool calibration_solving_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<absl::AnyInvocable<void() &&>> on_settled_ ABSL_GUARDED_BY(mu_);
 
   uint64_t frames_received_ ABSL_GUARDED_BY(mu_) = 0;
   uint64_t frames_lifted_ ABSL_GUARDED_BY(mu_) = 0;

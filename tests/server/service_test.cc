@@ -1265,8 +1265,75 @@ TEST_F(ServiceTest, CloseSessionPastItsWaitLeavesTheSolveToFinishAndStore) {
   EXPECT_TRUE(GetProfile(stub(), "omar", &stored).ok());
 }
 
-// A session closed while its window is still open abandons the calibration,
-// and its final_info says so rather than CALIBRATING.
+// Starts CloseSession on `s` in a thread of its own and returns once the
+// server has removed the session (GetSession says NOT_FOUND): the close is
+// then waiting for the solve.
+std::thread CloseInTheBackground(v1::HandLift::Stub* stub, const v1::OpenSessionResponse& s,
+                                 grpc::Status* status, v1::CloseSessionResponse* closed,
+                                 std::atomic<bool>* done) {
+  std::thread closer([=] {
+    *status = Close(stub, s, closed, absl::Seconds(120 * HANDLIFT_TEST_TIME_SCALE));
+    *done = true;
+  });
+  const absl::Time give_up = absl::Now() + absl::Seconds(30 * HANDLIFT_TEST_TIME_SCALE);
+  v1::SessionInfo info;
+  while (GetSession(stub, s, &info).error_code() != grpc::StatusCode::NOT_FOUND &&
+         absl::Now() < give_up) {
+    absl::SleepFor(absl::Milliseconds(5));
+  }
+  return closer;
+}
+
+// The wait holds no thread: with a single control thread, a unary RPC sent
+// while a CloseSession waits for its solve is answered first, and the close
+// still reports the calibrated profile.
+TEST_F(ServiceTest, CloseSessionWaitingForASolveDoesNotHoldUpOtherRpcs) {
+  ServerOptions options = TestOptions();
+  options.control_workers = 1;
+  options.test_calibration_frame_delay = absl::Milliseconds(30);  // 60 frames: 1.8 s
+  options.close_calibration_wait = absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
+  Start(options);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "olga");
+  grpc::Status close_status;
+  v1::CloseSessionResponse closed;
+  std::atomic<bool> close_done{false};
+  std::thread closer = CloseInTheBackground(stub(), s, &close_status, &closed, &close_done);
+  v1::GetProfileResponse got;
+  const grpc::Status other = GetProfile(stub(), "olga", &got);
+  const bool close_was_done = close_done;
+  closer.join();
+  EXPECT_FALSE(close_was_done) << "GetProfile was answered only after the close's solve";
+  EXPECT_EQ(other.error_code(), grpc::StatusCode::NOT_FOUND) << "stored before the close returned";
+  ASSERT_TRUE(close_status.ok()) << close_status.error_message();
+  EXPECT_EQ(closed.final_info().state(), v1::SESSION_STATE_CLOSED);
+  EXPECT_EQ(closed.final_info().profile_source(), v1::PROFILE_SOURCE_CALIBRATED)
+      << closed.final_info().calibration_message();
+  EXPECT_TRUE(GetProfile(stub(), "olga", &got).ok());
+}
+
+// A close still waiting when the server drains is answered by the drain (as
+// at its deadline), rather than holding gRPC's shutdown for its full wait.
+TEST_F(ServiceTest, ADrainAnswersACloseSessionStillWaitingForASolve) {
+  ServerOptions options = TestOptions();
+  options.test_calibration_frame_delay = absl::Milliseconds(30);
+  options.close_calibration_wait = absl::Seconds(600);
+  Start(options);
+  SynthInput in = MakeSynthInput(21, 60);
+  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "pavel");
+  grpc::Status close_status;
+  v1::CloseSessionResponse closed;
+  std::atomic<bool> close_done{false};
+  std::thread closer = CloseInTheBackground(stub(), s, &close_status, &closed, &close_done);
+  const absl::Time t0 = absl::Now();
+  ts_->server->Shutdown(absl::Milliseconds(100));
+  closer.join();
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE));
+  ASSERT_TRUE(close_status.ok()) << close_status.error_code() << " "
+                                 << close_status.error_message();
+  EXPECT_EQ(closed.final_info().state(), v1::SESSION_STATE_CLOSED);
+}
+
 // DeleteProfile while the user's calibration is being solved: the profile
 // must not come back once the solve is done.
 TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByARunningCalibration) {
@@ -1313,6 +1380,8 @@ TEST_F(ServiceTest, ADeletedProfileIsNotStoredAgainByAClosedSessionsCalibration)
   EXPECT_EQ(store_view->Get("ines").status().code(), absl::StatusCode::kNotFound);
 }
 
+// A session closed while its window is still open abandons the calibration,
+// and its final_info says so rather than CALIBRATING.
 TEST_F(ServiceTest, CloseSessionWithTheWindowOpenReportsTheCalibrationAbandoned) {
   ProfileStore* const store = StartWithMemoryStore(TestOptions());
   ASSERT_NE(ts_, nullptr);
