@@ -13,6 +13,8 @@
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
 #include <deque>
 #include <mutex>
 #include <new>
@@ -126,7 +128,19 @@ class SessionImpl final : public Session {
         rtt_(options_.rtt_window),
         backoff_(conn_->options.reconnect, std::random_device{}()) {}
 
-  ~SessionImpl() override { Close(); }
+  ~SessionImpl() override {
+    if (delivering_session == this) {
+      // The stream's reactions, one of them this callback, still use this
+      // object: neither waiting for them nor freeing it is possible. Say so,
+      // rather than std::terminate() on the joinable supervisor.
+      std::fputs(
+          "handlift client: a Session was destroyed from its own on_pose callback, which "
+          "SessionOptions::on_pose does not allow; aborting\n",
+          stderr);
+      std::abort();
+    }
+    Close();
+  }
 
   void Start() {
     supervisor_ = std::thread([this] { Supervise(); });
@@ -238,6 +252,9 @@ class SessionImpl final : public Session {
       // A failed session stays failed (last_error() keeps saying why): an
       // app that checks state() after Close() must still see the failure.
       if (state_ != SessionState::kFailed) state_ = SessionState::kClosed;
+      // A frame no stream took (Close() during a reconnect) will never be
+      // written.
+      DropSlotLocked();
       close_status_ = status;
       close_done_ = true;
     }
@@ -353,8 +370,17 @@ class SessionImpl final : public Session {
       last_error_ = status;
       session_lost_ = session_lost;
       if (state_ != SessionState::kClosed) state_ = SessionState::kFailed;
+      DropSlotLocked();
     }
     cv_.notify_all();
+  }
+
+  // A frame still waiting in the send slot will not be written: counted as
+  // dropped, so that every frame Send() accepted is accounted for.
+  void DropSlotLocked() {
+    if (!slot_.has_value()) return;
+    ++slot_drops_;
+    slot_.reset();
   }
 
   // False if Close() interrupted the wait.

@@ -561,6 +561,48 @@ TEST_F(ClientIntegrationTest, GivesUpAfterMaxAttempts) {
   EXPECT_THAT(session->last_error().error_message(), HasSubstr("gave up reconnecting after 3"));
 }
 
+// A frame that no stream took (the session reconnecting, then failed or
+// closed) will never be written, and the stats say so: every frame Send()
+// accepted is written or dropped.
+TEST_F(ClientIntegrationTest, AFrameLeftInTheSlotWhenTheSessionEndsCountsAsDropped) {
+  for (bool close_first : {true, false}) {
+    SCOPED_TRACE(close_first ? "closed while reconnecting" : "failed while reconnecting");
+    SPAWN_OR_SKIP(server);
+    Proxy proxy(server->port());
+    BackoffPolicy p;
+    p.initial = 200ms;
+    p.max = 200ms;
+    p.max_attempts = close_first ? 0 : 3;
+    std::unique_ptr<Client> client = Connect("127.0.0.1:" + std::to_string(proxy.port()), p);
+    std::unique_ptr<Session> session;
+    ASSERT_TRUE(client->OpenSession(TrackingOptions(), &session).ok());
+    Pose pose;
+    ASSERT_TRUE(SendAndWait(session.get(), 0, &pose));
+    proxy.SetBackend(0);  // unreachable from now on
+    proxy.KillConnections();
+    const auto deadline = std::chrono::steady_clock::now() + 10s;
+    while (session->state() != SessionState::kReconnecting &&
+           std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(1ms);
+    }
+    ASSERT_EQ(session->state(), SessionState::kReconnecting);
+    ASSERT_NE(session->Send(fixture_.frames[1]), 0u);
+    if (close_first) {
+      session->Close();  // the server is unreachable: its status does not matter
+    } else {
+      while (session->state() != SessionState::kFailed &&
+             std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(10ms);
+      }
+      ASSERT_EQ(session->state(), SessionState::kFailed);
+    }
+    const SessionStats stats = session->GetStats();
+    EXPECT_EQ(stats.frames_sent, 2u);
+    EXPECT_EQ(stats.frames_written, 1u);
+    EXPECT_EQ(stats.frames_dropped_local, 1u);
+  }
+}
+
 TEST_F(ClientIntegrationTest, CloseWaitsForTheAnswersOfFramesInFlight) {
   SPAWN_OR_SKIP(server, "--test-lift-delay=150ms");
   std::unique_ptr<Client> client = Connect(server->target());
@@ -595,6 +637,32 @@ TEST_F(ClientIntegrationTest, CloseFromTheCallbackIsRefused) {
   }
   EXPECT_EQ(code.load(), static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION));
   EXPECT_TRUE(session->Close().ok());
+}
+
+// Destroying the session from its callback cannot be made safe (the callback
+// is one of the session's own reactions): the process ends, saying why,
+// rather than in std::terminate() or a use after free.
+TEST_F(ClientIntegrationTest, DestroyingTheSessionFromTheCallbackAbortsSayingWhy) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  SPAWN_OR_SKIP(server);
+  EXPECT_DEATH(
+      {
+        std::unique_ptr<Client> client = Connect(server->target());
+        std::atomic<Session*> target{nullptr};
+        SessionOptions o = TrackingOptions();
+        o.on_pose = [&](const Pose&) {
+          server->Stop(/*graceful=*/false);  // the abort would orphan it
+          delete target.exchange(nullptr);
+        };
+        std::unique_ptr<Session> session;
+        if (client->OpenSession(o, &session).ok()) {
+          Session* raw = session.release();
+          target = raw;
+          raw->Send(fixture_.frames[0]);
+          std::this_thread::sleep_for(10s);
+        }
+      },
+      "destroyed from its own on_pose callback");
 }
 
 // --- the C ABI against the server ---------------------------------------

@@ -44,6 +44,9 @@ pid_t Spawn(std::vector<std::string> args, int stdout_fd, int stderr_fd, int clo
   if (stdout_fd >= 0) posix_spawn_file_actions_adddup2(&actions, stdout_fd, STDOUT_FILENO);
   if (stderr_fd >= 0) posix_spawn_file_actions_adddup2(&actions, stderr_fd, STDERR_FILENO);
   if (close_fd >= 0) posix_spawn_file_actions_addclose(&actions, close_fd);
+  // Nothing else of this process's: a server holding, say, a death test's
+  // pipe would keep its parent waiting for as long as the server lives.
+  posix_spawn_file_actions_addclosefrom_np(&actions, STDERR_FILENO + 1);
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);

@@ -161,7 +161,8 @@ struct SessionOptions {
   // on one of gRPC's callback threads; while set, poses do not go to the poll
   // queue. It must return quickly (it holds up the session's next read and a
   // thread gRPC shares among calls) and must not call Session::Close()
-  // (Send() is fine).
+  // (refused) or destroy the session (the process aborts, saying so).
+  // Send() is fine.
   std::function<void(const Pose&)> on_pose;
   // Poll queue bound; when full the oldest pose is discarded (counted).
   // At most kMaxPollQueueCapacity; 0 is taken as 1.
@@ -199,7 +200,9 @@ struct RttStats {
 struct SessionStats {
   uint64_t frames_sent = 0;            // accepted by Send()
   uint64_t frames_written = 0;         // written to the stream (counted by the time its pose is)
-  uint64_t frames_dropped_local = 0;   // replaced in the send slot before writing
+  // Never written: replaced in the send slot by a newer frame, or still in it
+  // when the session failed or Close() ended it (e.g. during a reconnect).
+  uint64_t frames_dropped_local = 0;
   uint64_t poses_received = 0;         // every PoseOut for a frame, failed ones too
   uint64_t poses_failed = 0;           // with a non-OK per-frame status
   uint64_t server_frames_dropped = 0;  // last figure the server reported

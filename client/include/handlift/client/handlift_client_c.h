@@ -93,7 +93,8 @@ typedef struct hl_client_options {
 
 /* Called on one of gRPC's callback threads for every pose, in seq order and
  * never twice at once. Must return quickly and must not call
- * hl_session_close/destroy on its session. `pose` is valid only during the
+ * hl_session_close (refused) or hl_session_destroy (the process aborts,
+ * saying so) on its session. `pose` is valid only during the
  * call. Unity/IL2CPP: prefer polling. */
 typedef void (*hl_pose_callback)(void* user_data, const struct hl_pose* pose);
 
