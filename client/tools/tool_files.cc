@@ -49,6 +49,23 @@ std::string_view Trim(std::string_view s) {
   return s;
 }
 
+// A JSON integer, or a number with no fractional part (640.0), as io's
+// JsonDoc::Integer reads it: the tool and `handlift` accept the same files.
+std::optional<int64_t> JsonInteger(const Json& v) {
+  if (v.is_number_unsigned()) {
+    if (v.get<uint64_t>() > static_cast<uint64_t>(INT64_MAX)) return std::nullopt;
+    return static_cast<int64_t>(v.get<uint64_t>());
+  }
+  if (v.is_number_integer()) return v.get<int64_t>();
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    if (std::isfinite(d) && d == std::floor(d) && std::abs(d) < 9e15) {
+      return static_cast<int64_t>(d);
+    }
+  }
+  return std::nullopt;
+}
+
 bool ParseInt(std::string_view s, int64_t* out) {
   if (!s.empty() && s.front() == '+') s.remove_prefix(1);
   if (s.empty()) return false;
@@ -520,10 +537,11 @@ grpc::Status ParseCameraJson(const std::string& content, const std::string& sour
   for (auto [key, dst] : {std::pair{"width", &c.width}, std::pair{"height", &c.height}}) {
     const auto it = j.find(key);
     if (it == j.end()) continue;
-    if (!it->is_number_integer() || it->get<int64_t>() < 0 || it->get<int64_t>() > 1000000) {
+    const std::optional<int64_t> n = JsonInteger(*it);
+    if (!n || *n < 0 || *n > 1000000) {
       return fields.Error(key, key, "must be an integer in [0, 1000000]");
     }
-    *dst = static_cast<uint32_t>(it->get<int64_t>());
+    *dst = static_cast<uint32_t>(*n);
   }
   *out = c;
   return grpc::Status::OK;
@@ -546,7 +564,7 @@ grpc::Status ParseProfileJson(const std::string& content, const std::string& sou
     return fields.Error("format", "format", "must be \"handlift.profile\"");
   }
   if (grpc::Status s = fields.Member(j, "", "version", &v); !s.ok()) return s;
-  if (!v->is_number_integer() || v->get<int64_t>() != 1) {
+  if (JsonInteger(*v) != 1) {
     return fields.Error("version", "version", "must be 1 (this build reads version 1)");
   }
   if (grpc::Status s = fields.OnlyKeys(

@@ -177,6 +177,28 @@ TEST(ToolFilesTest, CameraReadsAsHandliftIoReadsIt) {
   EXPECT_EQ(static_cast<int>(ours.height), theirs->height);
 }
 
+// The tool and `handlift` (io) accept the same camera files: an integral
+// number written as 640.0 is an integer to both.
+TEST(ToolFilesTest, CameraWidthsAreAcceptedOrRefusedAsHandliftIoDoes) {
+  for (const char* width : {"640", "640.0", "6.4e2", "0", "1000000", "640.5", "-1", "1000001",
+                            "1e20", "18446744073709551615", "\"640\"", "true", "null"}) {
+    SCOPED_TRACE(width);
+    const std::string json =
+        std::string("{\"fx\": 500, \"fy\": 500, \"cx\": 320, \"cy\": 240, \"width\": ") + width +
+        ", \"height\": 480}";
+    CameraIntrinsics ours;
+    const grpc::Status s = ParseCameraJson(json, "cam.json", &ours);
+    const absl::StatusOr<handlift::CameraIntrinsics> theirs = io::ParseCameraJson(json, "cam.json");
+    EXPECT_EQ(s.ok(), theirs.ok()) << s.error_message() << " / " << theirs.status();
+    if (s.ok() && theirs.ok()) {
+      EXPECT_EQ(static_cast<int>(ours.width), theirs->width);
+    }
+    if (!s.ok()) {
+      EXPECT_THAT(s.error_message(), HasSubstr("width"));
+    }
+  }
+}
+
 TEST(ToolFilesTest, BadCameraIsNamed) {
   CameraIntrinsics c;
   grpc::Status s =
