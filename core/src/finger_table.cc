@@ -38,7 +38,9 @@ absl::StatusOr<FingerTable> FingerTable::Build(int num_bones, const std::array<d
       return absl::InvalidArgumentError(absl::StrCat("finger table: bone ", k, " must be > 0, got ", bones[k]));
     }
     if (!std::isfinite(theta_min[k]) || !std::isfinite(theta_max[k]) || theta_min[k] > theta_max[k]) {
-      return absl::InvalidArgumentError(absl::StrCat("finger table: bad limits for joint ", k));
+      return absl::InvalidArgumentError(
+          absl::StrCat("finger table: joint ", k, " limits must be finite with min <= max, got [",
+                       theta_min[k], ", ", theta_max[k], "] rad"));
     }
     t.bones_[k] = bones[k];
     t.length_ += bones[k];

@@ -5,9 +5,12 @@
 #include <numbers>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "absl/strings/str_cat.h"
 
 namespace handlift {
 namespace {
@@ -143,6 +146,29 @@ TEST(FingerTableTest, RejectsBadInput) {
   EXPECT_FALSE(FingerTable::Build(4, {1, 1, 1}, lo, hi, {}).ok());
   EXPECT_FALSE(FingerTable::Build(3, {1, -1, 1}, lo, hi, {}).ok());
   EXPECT_FALSE(FingerTable::Build(3, {1, 1, 1}, hi, lo, {}).ok());
+  // Non-finite bones and limits, each joint in turn, are refused naming it.
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 3; ++k) {
+    for (double bad : {nan, inf, -inf}) {
+      SCOPED_TRACE(testing::Message() << "joint " << k << ", " << bad);
+      std::array<double, 3> bones{1, 1, 1}, bad_lo = lo, bad_hi = hi;
+      bones[k] = bad;
+      auto b = FingerTable::Build(3, bones, lo, hi, {});
+      EXPECT_EQ(b.status().code(), absl::StatusCode::kInvalidArgument);
+      EXPECT_NE(b.status().message().find(absl::StrCat("bone ", k)), std::string::npos)
+          << b.status();
+      bad_lo[k] = bad;
+      bad_hi[k] = bad;
+      for (const auto& [l, h] : {std::pair{bad_lo, hi}, std::pair{lo, bad_hi}}) {
+        auto t = FingerTable::Build(3, {1, 1, 1}, l, h, {});
+        EXPECT_EQ(t.status().code(), absl::StatusCode::kInvalidArgument);
+        EXPECT_NE(t.status().message().find(absl::StrCat("joint ", k, " limits")),
+                  std::string::npos)
+            << t.status();
+      }
+    }
+  }
   EXPECT_FALSE(FingerTable::Build(3, {1, 1, 1}, lo, hi, {4, 0}).ok());
   // 4096 samples per joint passed the range check: 6.9e10 poses, hours of
   // build (the old code would hold this test that long). Refused, naming
