@@ -2,7 +2,8 @@
 # and a short handlift-loadgen smoke run against a spawned handlift-server.
 handlift_add_test(ceres_lifter_test SOURCES ceres_lifter_test.cc LIBS handlift_ceres handlift_core)
 # server/ is configured before tests/, bench/ after (its library is resolved
-# at generate time).
+# at generate time). These link gRPC (the loadgen library).
+set(HANDLIFT_TEST_PCH_TARGET handlift_service_test_pch)
 if(HANDLIFT_BUILD_SERVICE AND HANDLIFT_BUILD_BENCH)
   handlift_add_test(host_probe_test SOURCES host_probe_test.cc LIBS handlift_loadgen_lib)
   handlift_add_test(affinity_test SOURCES affinity_test.cc LIBS handlift_loadgen_lib)

@@ -3,6 +3,7 @@
 # tests against the handlift-server binary (skipped when it is not built),
 # the tool's equality with `handlift lift --sequence`, and the installed
 # package.
+set(HANDLIFT_TEST_PCH_TARGET handlift_service_test_pch)  # these tests link gRPC
 set(HANDLIFT_CLIENT_TEST_DEFS HANDLIFT_CLIENT_BINARY="$<TARGET_FILE:handlift-client>")
 if(TARGET handlift-server)
   list(APPEND HANDLIFT_CLIENT_TEST_DEFS HANDLIFT_SERVER_BINARY="$<TARGET_FILE:handlift-server>")

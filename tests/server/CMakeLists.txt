@@ -1,6 +1,7 @@
 # Service tests: unit tests of the server's parts, in-process integration
 # tests (a real gRPC server on 127.0.0.1, ephemeral port) and tests of the
 # spawned handlift-server binary.
+set(HANDLIFT_TEST_PCH_TARGET handlift_service_test_pch)  # these tests link gRPC
 add_library(handlift_server_test_util STATIC server_test_util.cc)
 handlift_test_code(handlift_server_test_util)
 target_link_libraries(handlift_server_test_util PUBLIC handlift_server_lib GTest::gtest
