@@ -422,19 +422,27 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
     std::unique_ptr<TestServer> ts = StartTestServer(options);
     ASSERT_NE(ts, nullptr);
     v1::OpenSessionResponse open = MustOpen(ts->stub.get(), OpenRequest(in));
-    StreamClient stream(ts->stub.get(), open.session_id(), open.resume_token());
+    // (A stream deadline for the waits below at their longest.)
+    StreamClient stream(ts->stub.get(), open.session_id(), open.resume_token(),
+                        /*use_metadata=*/true, absl::Seconds(600 * HANDLIFT_TEST_TIME_SCALE));
     Metrics& metrics = ts->server->metrics();
     for (size_t n = 0; n < in.frames.size(); ++n) {
       ASSERT_TRUE(stream.Write(in.frames[n]));
       ASSERT_TRUE(stream.WaitForCount(n + 1)) << "frame " << n;
-      // Each deferred search runs on the pool before the next frame comes
-      // (the machine has idle CPU between frames), not on that frame.
-      const absl::Time give_up = absl::Now() + absl::Seconds(10);
+      // Each deferred search runs on the pool before the next frame comes,
+      // not on that frame. The pool's threads are at nice 19: with another
+      // test loading both cores (ctest -j) they wait for it, which took over
+      // 10 s in a sanitizer run.
+      const absl::Time give_up = absl::Now() + absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
       while (CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total") <
                  CounterValue(metrics, "handlift_searches_deferred_total") &&
              absl::Now() < give_up) {
         absl::SleepFor(absl::Milliseconds(1));
       }
+      ASSERT_GE(CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total"),
+                CounterValue(metrics, "handlift_searches_deferred_total"))
+          << "the search pool did not run frame " << n << "'s deferred search within "
+          << 60 * HANDLIFT_TEST_TIME_SCALE << " s";
     }
     stream.WritesDone();
     ASSERT_TRUE(stream.Finish().ok());
