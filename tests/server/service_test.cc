@@ -49,6 +49,12 @@ class ServiceTest : public ::testing::Test {
     return view;
   }
   v1::HandLift::Stub* stub() { return ts_->stub.get(); }
+  // Start() with each collected calibration frame taking `frame_delay` to
+  // feed and CloseSession waiting at most `close_wait`, then
+  // CloseACalibrationWindow() for `user`: its session, still solving.
+  v1::OpenSessionResponse StartAndCloseAWindow(absl::Duration frame_delay,
+                                               absl::Duration close_wait, const std::string& user,
+                                               int control_workers = 2);
   std::unique_ptr<TestServer> ts_;
 };
 
@@ -1202,7 +1208,7 @@ grpc::Status Close(v1::HandLift::Stub* stub, const v1::OpenSessionResponse& sess
 
 // Streams the `frames` calibration window of a user's session in lock step,
 // so that it closes, and returns the session, still solving: each collected
-// frame takes the calibration task 20 ms to feed.
+// frame takes the calibration task the server's test_calibration_frame_delay to feed.
 v1::OpenSessionResponse CloseACalibrationWindow(v1::HandLift::Stub* stub, const SynthInput& in,
                                                 const std::string& user) {
   v1::OpenSessionResponse s = MustOpen(stub, OpenRequest(in, user, v1::CALIBRATION_MODE_AUTO,
@@ -1218,15 +1224,27 @@ v1::OpenSessionResponse CloseACalibrationWindow(v1::HandLift::Stub* stub, const 
   return s;
 }
 
+v1::OpenSessionResponse ServiceTest::StartAndCloseAWindow(absl::Duration frame_delay,
+                                                          absl::Duration close_wait,
+                                                          const std::string& user,
+                                                          int control_workers) {
+  ServerOptions options = TestOptions();
+  options.control_workers = control_workers;
+  options.test_calibration_frame_delay = frame_delay;
+  options.close_calibration_wait = close_wait;
+  ts_ = StartTestServer(options);
+  EXPECT_NE(ts_, nullptr);
+  if (ts_ == nullptr) return {};
+  return CloseACalibrationWindow(stub(), MakeSynthInput(21, 60), user);
+}
+
 // The proto's promise: when CloseSession returns, the calibrated profile of a
 // window that had closed has been stored, and final_info shows the result.
 TEST_F(ServiceTest, CloseSessionStoresTheCalibratedProfileOfAClosedWindowFirst) {
-  ServerOptions options = TestOptions();
-  options.test_calibration_frame_delay = absl::Milliseconds(20);  // 60 frames: 1.2 s
-  options.close_calibration_wait = absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
-  Start(options);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "nina");
+  // 60 frames at 20 ms: 1.2 s of feed.
+  v1::OpenSessionResponse s = StartAndCloseAWindow(
+      absl::Milliseconds(20), absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE), "nina");
+  ASSERT_NE(ts_, nullptr);
   v1::CloseSessionResponse closed;
   grpc::Status status = Close(stub(), s, &closed, absl::Seconds(120 * HANDLIFT_TEST_TIME_SCALE));
   ASSERT_TRUE(status.ok()) << status.error_message();
@@ -1250,12 +1268,9 @@ TEST_F(ServiceTest, CloseSessionStoresTheCalibratedProfileOfAClosedWindowFirst) 
 // calibration is still solving; it then finishes and stores in the
 // background (nothing is lost).
 TEST_F(ServiceTest, CloseSessionPastItsWaitLeavesTheSolveToFinishAndStore) {
-  ServerOptions options = TestOptions();
-  options.test_calibration_frame_delay = absl::Milliseconds(20);
-  options.close_calibration_wait = absl::Milliseconds(50);
-  Start(options);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "omar");
+  v1::OpenSessionResponse s =
+      StartAndCloseAWindow(absl::Milliseconds(20), absl::Milliseconds(50), "omar");
+  ASSERT_NE(ts_, nullptr);
   v1::CloseSessionResponse closed;
   const absl::Time t0 = absl::Now();
   ASSERT_TRUE(Close(stub(), s, &closed).ok());
@@ -1296,13 +1311,10 @@ std::thread CloseInTheBackground(v1::HandLift::Stub* stub, const v1::OpenSession
 // while a CloseSession waits for its solve is answered first, and the close
 // still reports the calibrated profile.
 TEST_F(ServiceTest, CloseSessionWaitingForASolveDoesNotHoldUpOtherRpcs) {
-  ServerOptions options = TestOptions();
-  options.control_workers = 1;
-  options.test_calibration_frame_delay = absl::Milliseconds(30);  // 60 frames: 1.8 s
-  options.close_calibration_wait = absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
-  Start(options);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "olga");
+  // 60 frames at 30 ms: 1.8 s of feed. One control thread.
+  v1::OpenSessionResponse s = StartAndCloseAWindow(
+      absl::Milliseconds(30), absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE), "olga", 1);
+  ASSERT_NE(ts_, nullptr);
   grpc::Status close_status;
   v1::CloseSessionResponse closed;
   std::atomic<bool> close_done{false};
@@ -1323,12 +1335,9 @@ TEST_F(ServiceTest, CloseSessionWaitingForASolveDoesNotHoldUpOtherRpcs) {
 // A close still waiting when the server drains is answered by the drain (as
 // at its deadline), rather than holding gRPC's shutdown for its full wait.
 TEST_F(ServiceTest, ADrainAnswersACloseSessionStillWaitingForASolve) {
-  ServerOptions options = TestOptions();
-  options.test_calibration_frame_delay = absl::Milliseconds(30);
-  options.close_calibration_wait = absl::Seconds(600);
-  Start(options);
-  SynthInput in = MakeSynthInput(21, 60);
-  v1::OpenSessionResponse s = CloseACalibrationWindow(stub(), in, "pavel");
+  v1::OpenSessionResponse s =
+      StartAndCloseAWindow(absl::Milliseconds(30), absl::Seconds(600), "pavel");
+  ASSERT_NE(ts_, nullptr);
   grpc::Status close_status;
   v1::CloseSessionResponse closed;
   std::atomic<bool> close_done{false};
