@@ -560,7 +560,7 @@ void Session::Close(const grpc::Status& status) {
     closed_ = true;
     // An open window can no longer close (no frame is collected from now
     // on): the calibration is over, as the final SessionInfo says. One whose
-    // window had closed is solved and stored (WaitForCalibration()).
+    // window had closed is solved and stored (NotifyWhenSettled()).
     if (!calibration_window_closed_) AbandonCalibrationLocked();
     sink = std::move(sink_);
     sink_.reset();
@@ -575,12 +575,6 @@ void Session::Close(const grpc::Status& status) {
     dropped->sink->Dropped();
   }
   if (sink) sink->EndStream(status);
-}
-
-bool Session::WaitForCalibration(absl::Time deadline) {
-  absl::MutexLock lock(&mu_);
-  auto settled = [this]() ABSL_SHARED_LOCKS_REQUIRED(mu_) { return SettledLocked(); };
-  return mu_.AwaitWithDeadline(absl::Condition(&settled), deadline);
 }
 
 void Session::NotifyWhenSettled(absl::AnyInvocable<void() &&> settled) {

@@ -165,20 +165,16 @@ class Session : public std::enable_shared_from_this<Session> {
   // closed still completes and stores its profile (one still collecting is
   // abandoned). Idempotent.
   void Close(const grpc::Status& status);
-  // After Close(): waits until `deadline` for the frame in flight (so that
-  // the final counters include it; a closed session collects no frame) and
-  // for a calibration whose window closed to be solved and its profile
-  // stored. True if nothing of the kind is
-  // pending any more; false at the deadline (the calibration then still
-  // finishes, and stores, in the background).
-  bool WaitForCalibration(absl::Time deadline);
-  // After Close(): calls `settled` once nothing WaitForCalibration() waits
-  // for is pending: at once, on the caller's thread, if nothing is; else on
-  // the thread that finishes the last of it (a lift or calibration thread;
-  // `settled` must be short and must not call back into this session under
-  // a lock of the caller's). Not called if that never happens (a pool shut
-  // down with the work still queued), and then destroyed with the session.
-  // For a reply that waits without holding a thread (CloseSession).
+  // After Close(): calls `settled` once the session has settled, i.e. once
+  // the frame in flight is done (so that the final counters include it; a
+  // closed session collects no frame) and a calibration whose window closed
+  // is solved and its profile stored. At once, on the caller's thread, if
+  // nothing of the kind is pending; else on the thread that finishes the
+  // last of it (a lift or calibration thread; `settled` must be short and
+  // must not call back into this session under a lock of the caller's). Not
+  // called if that never happens (a pool shut down with the work still
+  // queued), and then destroyed with the session. For a reply that waits
+  // without holding a thread (CloseSession, which bounds the wait).
   void NotifyWhenSettled(absl::AnyInvocable<void() &&> settled);
 
   // Unix-epoch ns of the last frame, attach or detach.
