@@ -425,11 +425,17 @@ HandLiftService::HandLiftService(const SessionEnv* env, WorkerPool* control_pool
 grpc::ServerUnaryReactor* HandLiftService::RunUnary(grpc::CallbackServerContext* ctx,
                                                     const char* method,
                                                     absl::AnyInvocable<absl::Status() &&> work) {
+  return PostUnary(
+      ctx, [this, method, work = std::move(work)](grpc::ServerUnaryReactor* reactor) mutable {
+        FinishUnary(reactor, method, std::move(work)());
+      });
+}
+
+grpc::ServerUnaryReactor* HandLiftService::PostUnary(
+    grpc::CallbackServerContext* ctx, absl::AnyInvocable<void(grpc::ServerUnaryReactor*) &&> work) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   RpcStarted();
-  auto task = [this, reactor, method, work = std::move(work)]() mutable {
-    FinishUnary(reactor, method, std::move(work)());
-  };
+  auto task = [reactor, work = std::move(work)]() mutable { std::move(work)(reactor); };
   if (!control_pool_->Post(std::move(task))) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
     RpcDone();
@@ -644,9 +650,7 @@ struct HandLiftService::PendingClose {
 grpc::ServerUnaryReactor* HandLiftService::CloseSession(grpc::CallbackServerContext* ctx,
                                                         const v1::CloseSessionRequest* req,
                                                         v1::CloseSessionResponse* resp) {
-  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
-  RpcStarted();
-  auto task = [this, ctx, req, resp, reactor] {
+  return PostUnary(ctx, [this, ctx, req, resp](grpc::ServerUnaryReactor* reactor) {
     if (req->session_id().empty()) {
       return FinishUnary(reactor, "CloseSession", Invalid("session_id", "required"));
     }
@@ -675,12 +679,7 @@ grpc::ServerUnaryReactor* HandLiftService::CloseSession(grpc::CallbackServerCont
       return;
     }
     (*session)->NotifyWhenSettled([this, close] { AnswerClose(close, /*settled=*/true); });
-  };
-  if (!control_pool_->Post(std::move(task))) {
-    reactor->Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
-    RpcDone();
-  }
-  return reactor;
+  });
 }
 
 void HandLiftService::AnswerClose(const std::shared_ptr<PendingClose>& close, bool settled) {
@@ -689,8 +688,7 @@ void HandLiftService::AnswerClose(const std::shared_ptr<PendingClose>& close, bo
   {
     absl::MutexLock lock(&close->mu);
     if (close->session == nullptr) return;
-    session = std::move(close->session);
-    close->session = nullptr;
+    session = std::move(close->session);  // leaves it null: answered
     timer = close->deadline_timer;
   }
   // (The timer's callback holds `close`; from the timer's own thread this

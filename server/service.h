@@ -94,6 +94,10 @@ class HandLiftService final : public v1::HandLift::CallbackService {
   // Runs `work` on the control pool and finishes the RPC with its status.
   grpc::ServerUnaryReactor* RunUnary(grpc::CallbackServerContext* ctx, const char* method,
                                      absl::AnyInvocable<absl::Status() &&> work);
+  // Runs `work` on the control pool; `work` finishes the RPC (FinishUnary)
+  // itself, there or later. UNAVAILABLE if the pool no longer takes work.
+  grpc::ServerUnaryReactor* PostUnary(grpc::CallbackServerContext* ctx,
+                                      absl::AnyInvocable<void(grpc::ServerUnaryReactor*) &&> work);
   // Counts an error, logs it, finishes the RPC and RpcDone().
   void FinishUnary(grpc::ServerUnaryReactor* reactor, const char* method, const absl::Status& s);
   // A CloseSession reply waiting for its session to settle.

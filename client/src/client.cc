@@ -164,7 +164,7 @@ class SessionImpl final : public Session {
     const uint64_t seq = next_seq_++;
     p.msg.set_seq(seq);
     p.seq = seq;
-    if (slot_.has_value()) ++slot_drops_;
+    DropSlotLocked();  // newest frame wins
     slot_ = std::move(p);
     ++frames_sent_;
     if (stream_ != nullptr) PumpLocked(stream_);
@@ -375,8 +375,9 @@ class SessionImpl final : public Session {
     cv_.notify_all();
   }
 
-  // A frame still waiting in the send slot will not be written: counted as
-  // dropped, so that every frame Send() accepted is accounted for.
+  // A frame still waiting in the send slot will not be written (a newer one
+  // replaces it, or the session ended): counted as dropped, so that every
+  // frame Send() accepted is accounted for.
   void DropSlotLocked() {
     if (!slot_.has_value()) return;
     ++slot_drops_;
