@@ -103,6 +103,14 @@ Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
                "them")
            .Register(r)
            .Add({});
+  deferred_searches_refused_ =
+      &BuildCounter()
+           .Name("handlift_deferred_searches_refused_total")
+           .Help(
+               "Deferred searches the search pool refused (its lock was busy): the session's "
+               "next frame ran them")
+           .Register(r)
+           .Add({});
   calibration_seconds_ = &BuildHistogram()
                               .Name("handlift_calibration_seconds")
                               .Help("Calibrator Solve() wall time")
@@ -170,6 +178,7 @@ void Metrics::Calibration(bool ok, double seconds) {
 void Metrics::CalibrationPromoted() { calibration_promotions_->Increment(); }
 void Metrics::SearchDeferred() { searches_deferred_->Increment(); }
 void Metrics::DeferredSearchRanOnPool() { deferred_searches_run_on_pool_->Increment(); }
+void Metrics::DeferredSearchRefused() { deferred_searches_refused_->Increment(); }
 void Metrics::StoreError(absl::string_view op) {
   store_errors_->Add({{"op", std::string(op)}}).Increment();
 }

@@ -66,6 +66,8 @@ class Metrics {
   // dropped with the stream state).
   void SearchDeferred();
   void DeferredSearchRanOnPool();
+  // The search pool's lock was busy: the search was left to the next frame.
+  void DeferredSearchRefused();
   void StoreError(absl::string_view op);
 
  private:
@@ -87,6 +89,7 @@ class Metrics {
   prometheus::Counter* calibration_promotions_;
   prometheus::Counter* searches_deferred_;
   prometheus::Counter* deferred_searches_run_on_pool_;
+  prometheus::Counter* deferred_searches_refused_;
   prometheus::Family<prometheus::Counter>* store_errors_;
 };
 

@@ -364,17 +364,19 @@ void Session::Process(const Work& work) {
   } else {
     env_->metrics->FrameFailed(result.status().code());
   }
+  // Counted before the reply, so whoever has the reply sees its deferral in
+  // /metrics (posted after it: the search must not hold the reply up).
+  std::shared_ptr<PendingSearch> search;
+  if (env_->search_pool != nullptr) search = sequence_lifter_.pending_search();
+  if (search != nullptr) env_->metrics->SearchDeferred();
   const int discarded = work.sink->Send(std::move(out));
   env_->metrics->FramesDropped(discarded);
-  if (env_->search_pool != nullptr) {
-    // After the reply: the search this frame deferred must not hold it up.
-    // If the pool does not take it, the session's next lift runs it.
-    if (std::shared_ptr<PendingSearch> search = sequence_lifter_.pending_search()) {
-      env_->metrics->SearchDeferred();
-      env_->search_pool->TryPost([search, metrics = env_->metrics] {
-        if (search->Run()) metrics->DeferredSearchRanOnPool();
-      });
-    }
+  if (search != nullptr) {
+    // Refused, or not run by the session's next lift, it runs on that lift.
+    const bool posted = env_->search_pool->TryPost([search, metrics = env_->metrics] {
+      if (search->Run()) metrics->DeferredSearchRanOnPool();
+    });
+    if (!posted) env_->metrics->DeferredSearchRefused();
   }
 
   std::optional<Work> next;

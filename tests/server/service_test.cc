@@ -436,15 +436,21 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
       ASSERT_TRUE(stream.Write(in.frames[n]));
       ASSERT_TRUE(stream.WaitForCount(n + 1)) << "frame " << n;
       // Each deferred search runs on the pool before the next frame comes,
-      // not on that frame. The pool's threads are at nice 19: with another
+      // not on that frame (which would run it itself if the pool had not
+      // started it). The server counts a deferral before the frame's reply,
+      // so this wait sees it. The pool's threads are at nice 19: with another
       // test loading both cores (ctest -j) they wait for it, which took over
-      // 10 s in a sanitizer run.
+      // 10 s in a sanitizer run. A refused post (the pool's lock busy) ends
+      // the wait at once and fails below.
+      auto settled = [&metrics] {
+        return CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total") +
+                   CounterValue(metrics, "handlift_deferred_searches_refused_total") >=
+               CounterValue(metrics, "handlift_searches_deferred_total");
+      };
       const absl::Time give_up = absl::Now() + absl::Seconds(60 * HANDLIFT_TEST_TIME_SCALE);
-      while (CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total") <
-                 CounterValue(metrics, "handlift_searches_deferred_total") &&
-             absl::Now() < give_up) {
-        absl::SleepFor(absl::Milliseconds(1));
-      }
+      while (!settled() && absl::Now() < give_up) absl::SleepFor(absl::Milliseconds(1));
+      ASSERT_EQ(CounterValue(metrics, "handlift_deferred_searches_refused_total"), 0)
+          << "the search pool refused frame " << n << "'s deferred search";
       ASSERT_GE(CounterValue(metrics, "handlift_deferred_searches_run_on_pool_total"),
                 CounterValue(metrics, "handlift_searches_deferred_total"))
           << "the search pool did not run frame " << n << "'s deferred search within "
