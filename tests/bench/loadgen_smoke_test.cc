@@ -28,6 +28,7 @@
 #include "loadgen/affinity.h"
 #include "loadgen/histogram.h"
 #include "loadgen/loadgen.h"
+#include "scoped_temp_dir.h"
 
 namespace handlift::loadgen {
 namespace {
@@ -456,7 +457,8 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   // Runs pooled from their reports on the command line: the same run twice
   // is its own p99 ratio over twice the pairs of turns; a report without
   // turns is refused by name.
-  const std::string dir = ::testing::TempDir();
+  const ScopedTempDir tmp("handlift_loadgen_test");
+  const std::string dir = tmp.path();
   const std::string service_json = dir + "/pool_service.json", echo_json = dir + "/pool_echo.json",
                     alone_json = dir + "/pool_alone.json";
   std::ofstream(service_json) << ReportJson(s, &e);

@@ -312,15 +312,4 @@ int RunCommand(const std::vector<std::string>& argv_in, std::chrono::seconds tim
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-std::string TempDir() {
-  static std::atomic<int> counter{0};
-  const char* base = std::getenv("TEST_TMPDIR");
-  std::string root = base != nullptr ? base : std::filesystem::temp_directory_path().string();
-  std::string dir = root + "/handlift_client_test_" + std::to_string(getpid()) + "_" +
-                    std::to_string(counter.fetch_add(1));
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir;
-}
-
 }  // namespace handlift::client::testing

@@ -92,8 +92,6 @@ class Proxy {
 int RunCommand(const std::vector<std::string>& argv, std::chrono::seconds timeout,
                std::string* output);
 
-std::string TempDir();  // a fresh directory under the test's temp root
-
 }  // namespace handlift::client::testing
 
 #endif  // HANDLIFT_TESTS_CLIENT_CLIENT_TEST_UTIL_H_

@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "client_test_util.h"
+#include "scoped_temp_dir.h"
 #include "tool_files.h"
 
 namespace handlift::client {
@@ -55,7 +56,7 @@ class ClientToolTest : public ::testing::Test {
     std::string error;
     server_ = SpawnedServer::Start({}, &error);
     ASSERT_NE(server_, nullptr) << error;
-    dir_ = testing::TempDir();
+    dir_ = tmp_.path();
   }
 
   int Client(std::vector<std::string> args, std::string* out) {
@@ -93,6 +94,7 @@ class ClientToolTest : public ::testing::Test {
   }
 
   std::unique_ptr<SpawnedServer> server_;
+  ScopedTempDir tmp_{"handlift_client_test"};
   std::string dir_;
 };
 

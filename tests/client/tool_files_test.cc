@@ -17,6 +17,7 @@
 #include "handlift/io/camera_json.h"
 #include "handlift/io/csv.h"
 #include "handlift/io/profile_json.h"
+#include "scoped_temp_dir.h"
 #include "server/convert.h"
 
 namespace handlift::client::tool {
@@ -292,7 +293,8 @@ TEST(ToolFilesTest, OutOfRangeNumberInProfileIsNamed) {
   EXPECT_THAT(s.error_message(), HasSubstr("p.json:" + std::to_string(line) + ": invalid JSON"));
 
   // And through the file reader, as handlift-client --profile reads it.
-  const std::string path = ::testing::TempDir() + "/out_of_range_profile.json";
+  const ScopedTempDir tmp("handlift_tool_files_test");
+  const std::string path = tmp.File("out_of_range_profile.json");
   {
     std::ofstream f(path, std::ios::binary);
     f << text;

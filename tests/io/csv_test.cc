@@ -16,26 +16,12 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "handlift/io/file.h"
+#include "scoped_temp_dir.h"
 
 namespace handlift::io {
 namespace {
 
 using ::testing::HasSubstr;
-
-class TempDir {
- public:
-  TempDir() {
-    path_ = std::filesystem::temp_directory_path() /
-            absl::StrCat("handlift_io_test_", ::getpid(), "_", counter_++);
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() { std::filesystem::remove_all(path_); }
-  std::string File(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  static inline int counter_ = 0;
-  std::filesystem::path path_;
-};
 
 std::vector<Frame2D> Random2D(int frames, uint64_t seed, bool with_conf, bool all_joints) {
   std::mt19937_64 rng(seed);
@@ -152,7 +138,7 @@ TEST(Csv3D, FileHoldsMillimetresMemoryHoldsMetres) {
 }
 
 TEST(Csv3D, RoundTripThroughFile) {
-  TempDir dir;
+  ScopedTempDir dir("handlift_io_test");
   const std::vector<Frame3D> frames = Random3D(40, 3);
   ASSERT_TRUE(WriteJoints3DCsv(dir.File("j.csv"), frames).ok());
   absl::StatusOr<std::vector<Frame3D>> back =
@@ -289,7 +275,7 @@ TEST(Csv, HundredThousandFramesReadAndWriteFast) {
 #if defined(__SANITIZE_ADDRESS__)
   GTEST_SKIP() << "timing is meaningless under the sanitizers";
 #else
-  TempDir dir;
+  ScopedTempDir dir("handlift_io_test");
   const std::vector<Frame3D> frames3 = Random3D(100000, 9);
   std::vector<Frame2D> frames2(frames3.size());
   for (size_t i = 0; i < frames3.size(); ++i) {

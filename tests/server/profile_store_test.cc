@@ -10,21 +10,21 @@
 #include <gtest/gtest.h>
 
 #include "absl/strings/str_cat.h"
+#include "scoped_temp_dir.h"
 
 namespace handlift::server {
 namespace {
 
 using ::testing::HasSubstr;
 
+// In one directory for the test binary, removed at its exit.
 std::string TempDbPath(const std::string& name) {
-  const auto dir =
-      std::filesystem::temp_directory_path() / absl::StrCat("handlift_store_test_", ::getpid());
-  std::filesystem::create_directories(dir);
-  const auto path = dir / name;
+  static const ScopedTempDir dir("handlift_store_test");
+  const std::string path = dir.File(name);
   std::filesystem::remove(path);
-  std::filesystem::remove(path.string() + "-wal");
-  std::filesystem::remove(path.string() + "-shm");
-  return path.string();
+  std::filesystem::remove(path + "-wal");
+  std::filesystem::remove(path + "-shm");
+  return path;
 }
 
 void ExerciseStore(ProfileStore* store) {

@@ -17,6 +17,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
+#include "scoped_temp_dir.h"
 #include "server/convert.h"
 #include "server_test_util.h"
 
@@ -103,13 +104,6 @@ class ServerProcess {
   bool exited_ = false;
 };
 
-std::string TempDir() {
-  const auto dir =
-      std::filesystem::temp_directory_path() / absl::StrCat("handlift_spawn_test_", ::getpid());
-  std::filesystem::create_directories(dir);
-  return dir.string();
-}
-
 // grpc.reflection.v1alpha ServerReflectionInfo with list_services, over a
 // generic stub (Debian ships no reflection client stubs). The raw response.
 std::string ReflectionListServices(const std::shared_ptr<grpc::Channel>& channel) {
@@ -150,7 +144,8 @@ std::string ReflectionListServices(const std::shared_ptr<grpc::Channel>& channel
 }
 
 TEST(SpawnedServerTest, BadFlagExitsWithAMessage) {
-  const std::string dir = TempDir();
+  const ScopedTempDir tmp("handlift_spawn_test");
+  const std::string dir = tmp.path();
   ServerProcess p({"--max-sessions=many"}, dir + "/badflag.log");
   ASSERT_TRUE(p.started());
   EXPECT_EQ(p.WaitExit(absl::Seconds(10)), 2);
@@ -158,11 +153,9 @@ TEST(SpawnedServerTest, BadFlagExitsWithAMessage) {
 }
 
 TEST(SpawnedServerTest, ServesDrainsOnSigtermAndProfilesSurviveARestart) {
-  const std::string dir = TempDir();
+  const ScopedTempDir tmp("handlift_spawn_test");
+  const std::string dir = tmp.path();
   const std::string db = dir + "/profiles.sqlite";
-  std::filesystem::remove(db);
-  std::filesystem::remove(db + "-wal");
-  std::filesystem::remove(db + "-shm");
   const std::vector<std::string> args = {"--listen=127.0.0.1:0", "--metrics-listen=127.0.0.1:0",
                                          "--store=sqlite:" + db, "--workers=1",
                                          "--drain-timeout=5s",   "--log-level=debug"};

@@ -22,6 +22,7 @@
 #include "handlift/io/csv.h"
 #include "handlift/io/file.h"
 #include "handlift/io/profile_json.h"
+#include "scoped_temp_dir.h"
 
 namespace handlift {
 namespace {
@@ -43,16 +44,7 @@ std::string Slurp(const std::string& path) {
 
 class Cli : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           absl::StrCat("handlift_cli_test_", ::getpid(), "_",
-                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::remove_all(dir_);
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
-
-  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+  std::string P(const std::string& name) const { return dir_.File(name); }
 
   // Runs the binary with `args`; captures exit code, stdout and stderr.
   Result Run(const std::vector<std::string>& args) const {
@@ -90,7 +82,7 @@ class Cli : public ::testing::Test {
     ASSERT_EQ(r.code, 0) << r.err;
   }
 
-  std::filesystem::path dir_;
+  ScopedTempDir dir_{"handlift_cli_test"};
 };
 
 void ExpectAll21(const std::vector<io::Frame3D>& frames) {
