@@ -489,7 +489,7 @@ TEST(DeferredSearchTest, OnlyTheDueFramesAnswerChangesAndTheSearchesRun) {
       EXPECT_EQ(deferred_pose.joints(j).z(), inline_pose.joints(j).z()) << "frame " << n;
     }
   }
-  // Frames 29, 59 and 89 (track_search_every 30).
+  // Frames 30, 60 and 90 (track_search_every 30: frame 0 searches, 1-29 track).
   EXPECT_EQ(due, 3);
 }
 
