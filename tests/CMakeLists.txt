@@ -71,7 +71,7 @@ set(HANDLIFT_TEST_PCH_TARGET handlift_test_pch)
 function(handlift_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)  # scoped_temp_dir.h
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)  # the shared helpers
   handlift_test_code(${name})
   handlift_test_definitions(${name})
   if(HANDLIFT_TEST_PCH)

@@ -16,7 +16,8 @@ add_library(handlift_client_test_util STATIC client_test_util.cc)
 handlift_test_code(handlift_client_test_util)
 target_link_libraries(handlift_client_test_util PUBLIC handlift_client handlift_client_tool_lib
                       PRIVATE handlift_warnings)
-target_include_directories(handlift_client_test_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_include_directories(handlift_client_test_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
+                           PRIVATE ${PROJECT_SOURCE_DIR}/tests)  # spawn_process.h
 target_compile_definitions(handlift_client_test_util PRIVATE ${HANDLIFT_CLIENT_TEST_DEFS}
                            HANDLIFT_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 

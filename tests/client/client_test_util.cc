@@ -5,7 +5,6 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -17,6 +16,7 @@
 #include <filesystem>
 #include <map>
 
+#include "spawn_process.h"
 #include "tool_files.h"
 
 namespace handlift::client::testing {
@@ -33,27 +33,6 @@ bool WaitUntil(pid_t pid, Clock::time_point deadline, int* status) {
     if (Clock::now() >= deadline) return false;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
-}
-
-// posix_spawn, not fork: gRPC's pthread_atfork handlers would pause this
-// process's gRPC threads around every fork (stalling the client under test
-// for seconds), and glibc's posix_spawn runs no atfork handlers.
-pid_t Spawn(std::vector<std::string> args, int stdout_fd, int stderr_fd, int close_fd) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  if (stdout_fd >= 0) posix_spawn_file_actions_adddup2(&actions, stdout_fd, STDOUT_FILENO);
-  if (stderr_fd >= 0) posix_spawn_file_actions_adddup2(&actions, stderr_fd, STDERR_FILENO);
-  if (close_fd >= 0) posix_spawn_file_actions_addclose(&actions, close_fd);
-  // Nothing else of this process's: a server holding, say, a death test's
-  // pipe would keep its parent waiting for as long as the server lives.
-  posix_spawn_file_actions_addclosefrom_np(&actions, STDERR_FILENO + 1);
-  std::vector<char*> argv;
-  for (std::string& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  pid_t pid = -1;
-  if (posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ) != 0) pid = -1;
-  posix_spawn_file_actions_destroy(&actions);
-  return pid;
 }
 
 }  // namespace
@@ -123,7 +102,7 @@ std::unique_ptr<SpawnedServer> SpawnedServer::Start(const std::vector<std::strin
   std::vector<std::string> args = {bin, "--listen=127.0.0.1:0",
                                    "--metrics-listen=", "--store=memory", "--log-level=warn"};
   args.insert(args.end(), extra_args.begin(), extra_args.end());
-  const pid_t pid = Spawn(args, out[1], -1, out[0]);
+  const pid_t pid = SpawnProcess(args, out[1], -1);
   close(out[1]);
   if (pid < 0) {
     close(out[0]);
@@ -286,7 +265,7 @@ int RunCommand(const std::vector<std::string>& argv_in, std::chrono::seconds tim
   int out[2];
   if (pipe(out) != 0) return -1;
   std::vector<std::string> args = argv_in;
-  const pid_t pid = Spawn(args, out[1], out[1], out[0]);
+  const pid_t pid = SpawnProcess(args, out[1], out[1]);
   close(out[1]);
   if (pid < 0) {
     close(out[0]);

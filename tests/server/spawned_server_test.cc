@@ -2,7 +2,6 @@
 // /metrics, SIGTERM drain, and profiles that survive a restart (SQLite).
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -20,8 +19,7 @@
 #include "scoped_temp_dir.h"
 #include "server/convert.h"
 #include "server_test_util.h"
-
-extern char** environ;
+#include "spawn_process.h"
 
 namespace handlift::server::testing {
 namespace {
@@ -35,21 +33,13 @@ class ServerProcess {
   explicit ServerProcess(std::vector<std::string> args, const std::string& log_path)
       : log_path_(log_path) {
     int out[2];
-    if (::pipe(out) != 0) return;
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_adddup2(&actions, out[1], STDOUT_FILENO);
-    posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, log_path.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addclose(&actions, out[0]);
-    args.insert(args.begin(), HANDLIFT_SERVER_BINARY);
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    if (posix_spawn(&pid_, HANDLIFT_SERVER_BINARY, &actions, nullptr, argv.data(), environ) != 0) {
-      pid_ = -1;
+    if (::pipe2(out, O_CLOEXEC) != 0) return;
+    const int log = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (log >= 0) {
+      args.insert(args.begin(), HANDLIFT_SERVER_BINARY);
+      pid_ = SpawnProcess(std::move(args), out[1], log);
+      ::close(log);
     }
-    posix_spawn_file_actions_destroy(&actions);
     ::close(out[1]);
     stdout_ = ::fdopen(out[0], "r");
   }
