@@ -107,8 +107,8 @@ Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
       &BuildCounter()
            .Name("handlift_deferred_searches_refused_total")
            .Help(
-               "Deferred searches the search pool refused (its lock was busy): the session's "
-               "next frame ran them")
+               "Deferred searches the search pool refused (its lock was busy, or the server "
+               "was stopping): the session's next frame ran them")
            .Register(r)
            .Add({});
   calibration_seconds_ = &BuildHistogram()

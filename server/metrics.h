@@ -66,7 +66,8 @@ class Metrics {
   // dropped with the stream state).
   void SearchDeferred();
   void DeferredSearchRanOnPool();
-  // The search pool's lock was busy: the search was left to the next frame.
+  // The search pool refused one (its lock was busy, or it was stopping): the
+  // session's next frame runs it.
   void DeferredSearchRefused();
   void StoreError(absl::string_view op);
 
