@@ -37,6 +37,16 @@ if(HANDLIFT_SANITIZE)
   # as an error, so our code is still checked for it.
   target_compile_options(handlift_warnings INTERFACE -Wno-maybe-uninitialized)
 endif()
+# In the sanitizer build only the numerical code (core/, the Ceres lifter)
+# is optimised, as the tests run it for minutes; the directories that call
+# this (I/O, CLI, proto, service, client, load tools) are -O0 there, which
+# compiles them in 34-52 % less time (docs/performance.md, session 32) and
+# is fast enough for what their tests do. No effect on other builds.
+macro(handlift_unoptimised_when_sanitized)
+  if(HANDLIFT_SANITIZE)
+    add_compile_options(-O0)  # after CMAKE_CXX_FLAGS_<CONFIG> on the command line: it wins
+  endif()
+endmacro()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(absl REQUIRED)

@@ -1,6 +1,7 @@
 # Benchmarks and load tools. Measured figures and the commands that print
 # them: docs/performance.md. Not part of the pass/fail suite (except short
 # smoke runs registered from tests/).
+handlift_unoptimised_when_sanitized()
 find_package(benchmark REQUIRED)
 
 if(HANDLIFT_BUILD_MEASUREMENT_PROGRAMS)

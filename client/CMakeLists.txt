@@ -6,6 +6,7 @@
 #   handlift-client   the streaming tool (docs/client.md)
 # Installed with `cmake --install <build> [--component client]`:
 # headers, libraries and the CMake package (find_package(handlift)).
+handlift_unoptimised_when_sanitized()
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 include(GNUInstallDirs)

@@ -1,5 +1,6 @@
 # handlift_io: keypoint CSV files, camera and profile JSON (docs/formats.md).
 # The only place millimetres (files) meet metres (memory).
+handlift_unoptimised_when_sanitized()
 find_package(nlohmann_json 3 REQUIRED)
 add_library(handlift_io
   src/file.cc

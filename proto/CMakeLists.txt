@@ -6,6 +6,7 @@
 # No APPEND_PATH on purpose: with the import root proto/, the generated files
 # keep their package path (handlift/v1/...), so includes name the package.
 # GLOBAL: server/ and client/ link handlift_proto and see the same imported targets.
+handlift_unoptimised_when_sanitized()
 find_package(Protobuf REQUIRED GLOBAL)
 find_package(gRPC CONFIG REQUIRED GLOBAL)
 

@@ -1,6 +1,7 @@
 # handlift_server_lib: the service (tests run it in-process); handlift-server:
 # the binary. A thin adapter over handlift_core: proto <-> core conversion in
 # convert.cc only.
+handlift_unoptimised_when_sanitized()
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED GLOBAL)  # GLOBAL: tests/server inspect the database
 

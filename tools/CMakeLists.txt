@@ -1,5 +1,6 @@
 # The handlift CLI (docs/cli.md). handlift_tools_lib holds everything but
 # main() so that tests can reach the evaluation code directly.
+handlift_unoptimised_when_sanitized()
 add_library(handlift_tools_lib STATIC
   src/flags.cc
   src/common.cc
