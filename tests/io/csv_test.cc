@@ -1,6 +1,5 @@
 #include "handlift/io/csv.h"
 
-#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
