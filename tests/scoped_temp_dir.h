@@ -16,7 +16,6 @@
 #include <string>
 #include <string_view>
 #include <system_error>
-#include <vector>
 
 namespace handlift {
 
@@ -28,14 +27,12 @@ class ScopedTempDir {
     std::string pattern = ::testing::TempDir();
     if (!pattern.empty() && pattern.back() != '/') pattern += '/';
     pattern.append(prefix).append("_XXXXXX");
-    std::vector<char> buf(pattern.begin(), pattern.end());
-    buf.push_back('\0');
-    if (::mkdtemp(buf.data()) == nullptr) {
+    path_ = pattern;
+    if (::mkdtemp(path_.data()) == nullptr) {
       // Nothing a test writes could work; say where rather than fail later.
       std::perror(("mkdtemp " + pattern).c_str());
       std::abort();
     }
-    path_ = buf.data();
   }
   ~ScopedTempDir() {
     std::error_code ignored;  // best effort: a test that failed may hold files open

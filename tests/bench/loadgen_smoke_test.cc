@@ -458,9 +458,9 @@ TEST(LoadgenSmokeTest, InterleavedOpenLoopMeasuresEachServerInItsOwnTurns) {
   // is its own p99 ratio over twice the pairs of turns; a report without
   // turns is refused by name.
   const ScopedTempDir tmp("handlift_loadgen_test");
-  const std::string dir = tmp.path();
-  const std::string service_json = dir + "/pool_service.json", echo_json = dir + "/pool_echo.json",
-                    alone_json = dir + "/pool_alone.json";
+  const std::string service_json = tmp.File("pool_service.json"),
+                    echo_json = tmp.File("pool_echo.json"),
+                    alone_json = tmp.File("pool_alone.json");
   std::ofstream(service_json) << ReportJson(s, &e);
   std::ofstream(echo_json) << ReportJson(e);
   LoadReport no_turns = e;

@@ -263,8 +263,7 @@ int RunCommand(const std::vector<std::string>& argv_in, std::chrono::seconds tim
                std::string* output) {
   int out[2];
   if (pipe(out) != 0) return -1;
-  std::vector<std::string> args = argv_in;
-  const pid_t pid = SpawnProcess(args, out[1], out[1]);
+  const pid_t pid = SpawnProcess(argv_in, out[1], out[1]);
   close(out[1]);
   if (pid < 0) {
     close(out[0]);

@@ -56,7 +56,6 @@ class ClientToolTest : public ::testing::Test {
     std::string error;
     server_ = SpawnedServer::Start({}, &error);
     ASSERT_NE(server_, nullptr) << error;
-    dir_ = tmp_.path();
   }
 
   int Client(std::vector<std::string> args, std::string* out) {
@@ -94,8 +93,8 @@ class ClientToolTest : public ::testing::Test {
   }
 
   std::unique_ptr<SpawnedServer> server_;
-  ScopedTempDir tmp_{"handlift_client_test"};
-  std::string dir_;
+  const ScopedTempDir tmp_{"handlift_client_test"};
+  const std::string dir_ = tmp_.path();
 };
 
 TEST_F(ClientToolTest, OutputEqualsHandliftLiftSequenceInLockStepAndAt60Hz) {

@@ -1,6 +1,5 @@
 #include "handlift/io/csv.h"
 
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>

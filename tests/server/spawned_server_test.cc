@@ -134,8 +134,7 @@ std::string ReflectionListServices(const std::shared_ptr<grpc::Channel>& channel
 
 TEST(SpawnedServerTest, BadFlagExitsWithAMessage) {
   const ScopedTempDir tmp("handlift_spawn_test");
-  const std::string dir = tmp.path();
-  ServerProcess p({"--max-sessions=many"}, dir + "/badflag.log");
+  ServerProcess p({"--max-sessions=many"}, tmp.File("badflag.log"));
   ASSERT_TRUE(p.started());
   EXPECT_EQ(p.WaitExit(absl::Seconds(10)), 2);
   EXPECT_THAT(p.Log(), HasSubstr("--max-sessions: 'many' is not an integer"));
@@ -143,15 +142,14 @@ TEST(SpawnedServerTest, BadFlagExitsWithAMessage) {
 
 TEST(SpawnedServerTest, ServesDrainsOnSigtermAndProfilesSurviveARestart) {
   const ScopedTempDir tmp("handlift_spawn_test");
-  const std::string dir = tmp.path();
-  const std::string db = dir + "/profiles.sqlite";
+  const std::string db = tmp.File("profiles.sqlite");
   const std::vector<std::string> args = {"--listen=127.0.0.1:0", "--metrics-listen=127.0.0.1:0",
                                          "--store=sqlite:" + db, "--workers=1",
                                          "--drain-timeout=5s",   "--log-level=debug"};
   SynthInput in = MakeSynthInput(/*seed=*/7, /*frames=*/200);
   ASSERT_FALSE(in.frames.empty());
   {
-    ServerProcess p(args, dir + "/run1.log");
+    ServerProcess p(args, tmp.File("run1.log"));
     ASSERT_TRUE(p.started());
     int metrics_port = 0;
     const int port = p.ReadPort(&metrics_port);
@@ -191,7 +189,7 @@ TEST(SpawnedServerTest, ServesDrainsOnSigtermAndProfilesSurviveARestart) {
     EXPECT_THAT(log, HasSubstr("\"store_flush\":\"OK\""));
   }
   {
-    ServerProcess p(args, dir + "/run2.log");
+    ServerProcess p(args, tmp.File("run2.log"));
     ASSERT_TRUE(p.started());
     const int port = p.ReadPort();
     ASSERT_GT(port, 0) << p.Log();

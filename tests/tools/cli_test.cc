@@ -23,6 +23,7 @@
 #include "handlift/io/file.h"
 #include "handlift/io/profile_json.h"
 #include "scoped_temp_dir.h"
+#include "spawn_process.h"
 
 namespace handlift {
 namespace {
@@ -49,24 +50,20 @@ class Cli : public ::testing::Test {
   // Runs the binary with `args`; captures exit code, stdout and stderr.
   Result Run(const std::vector<std::string>& args) const {
     const std::string out = P("stdout.txt"), err = P("stderr.txt");
-    const pid_t pid = ::fork();
-    if (pid == 0) {
-      const int o = ::open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      const int e = ::open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      ::dup2(o, 1);
-      ::dup2(e, 2);
-      std::vector<char*> argv;
-      std::string bin = HANDLIFT_CLI;
-      argv.push_back(bin.data());
-      std::vector<std::string> copy = args;
-      for (std::string& a : copy) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      ::execv(bin.c_str(), argv.data());
-      ::_exit(127);
-    }
-    int status = 0;
-    ::waitpid(pid, &status, 0);
+    const int o = ::open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    const int e = ::open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    std::vector<std::string> argv = {HANDLIFT_CLI};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const pid_t pid = o >= 0 && e >= 0 ? SpawnProcess(std::move(argv), o, e) : -1;
+    if (o >= 0) ::close(o);
+    if (e >= 0) ::close(e);
     Result r;
+    int status = 0;
+    if (pid < 0 || ::waitpid(pid, &status, 0) != pid) {
+      r.code = 127;  // as a shell reports a command it could not run
+      r.err = std::string("cannot start ") + HANDLIFT_CLI;
+      return r;
+    }
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     r.out = Slurp(out);
     r.err = Slurp(err);
